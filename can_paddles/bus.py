@@ -1,0 +1,243 @@
+"""python-can buses from configuration alone, and an in-process remote CAN server.
+
+Bus strings (see :meth:`BusConfig.parse`)::
+
+    virtual:cdr                         in-process (python-can ``virtual``)
+    socketcan:vcan0                     Linux SocketCAN, virtual
+    socketcan:can0@500000               Linux SocketCAN, real bus (bitrate is set with ``ip link``)
+    remote:ws://127.0.0.1:54701/        python-can-remote client (cross-process SITL)
+    virtual:cdr,receive_own_messages=true   extra keyword arguments, comma separated
+
+:class:`RemoteCanServer` hosts python-can-remote's websocket server in this
+process. Every client connection gets its own bus opened on the server's
+backend (``virtual`` channel by default), so in-process code on that channel
+and all remote clients share one bus.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import logging
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Mapping
+
+import can
+
+__all__ = ["BusConfig", "open_bus", "close_bus", "RemoteCanServer", "parse_host_port"]
+
+logger = logging.getLogger(__name__)
+
+
+def _parse_value(text: str) -> Any:
+    """``"true"`` -> True, ``"12"`` -> 12, ``"0.5"`` -> 0.5, else the string."""
+    lowered = text.lower()
+    if lowered in ("true", "false"):
+        return lowered == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """Everything needed to open a python-can bus.
+
+    :param interface: python-can interface name (``virtual``, ``socketcan``, ``remote``, ...).
+    :param channel: interface channel (``cdr``, ``vcan0``, ``ws://127.0.0.1:PORT/``).
+    :param bitrate: bit/s, or None to leave it to the interface.
+    :param kwargs: further keyword arguments for :class:`can.Bus`.
+    """
+
+    interface: str
+    channel: str
+    bitrate: int | None = None
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def parse(cls, text: str) -> BusConfig:
+        """Parse ``INTERFACE:CHANNEL[@BITRATE][,KEY=VALUE...]``.
+
+        Raises ValueError with the expected form on a malformed string.
+        """
+        head, *options = text.strip().split(",")
+        interface, sep, channel = head.partition(":")
+        if not sep or not interface or not channel:
+            raise ValueError(
+                f"bus string {text!r}: expected INTERFACE:CHANNEL[@BITRATE][,KEY=VALUE...], "
+                "e.g. virtual:cdr, socketcan:vcan0, remote:ws://127.0.0.1:54701/"
+            )
+        bitrate = None
+        base, at, rate = channel.rpartition("@")
+        if at and rate.isdigit():
+            channel, bitrate = base, int(rate)
+        kwargs: dict[str, Any] = {}
+        for option in options:
+            key, eq, value = option.partition("=")
+            if not eq or not key.strip():
+                raise ValueError(f"bus string {text!r}: option {option!r} is not KEY=VALUE")
+            kwargs[key.strip()] = _parse_value(value.strip())
+        return cls(interface=interface.strip(), channel=channel.strip(), bitrate=bitrate, kwargs=kwargs)
+
+    def __str__(self) -> str:
+        text = f"{self.interface}:{self.channel}"
+        if self.bitrate is not None:
+            text += f"@{self.bitrate}"
+        return text + "".join(f",{k}={v}" for k, v in self.kwargs.items())
+
+    def bus_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for :class:`can.Bus`."""
+        kwargs: dict[str, Any] = {"interface": self.interface, "channel": self.channel, **self.kwargs}
+        if self.bitrate is not None:
+            kwargs["bitrate"] = self.bitrate
+        return kwargs
+
+
+def open_bus(config: BusConfig | str) -> can.BusABC:
+    """Open a python-can bus from a :class:`BusConfig` or a bus string."""
+    if isinstance(config, str):
+        config = BusConfig.parse(config)
+    return can.Bus(**config.bus_kwargs())
+
+
+def close_bus(bus: can.BusABC) -> None:
+    """Shut a bus down; a connection that is already gone (remote server exited) is not an error."""
+    try:
+        bus.shutdown()
+    except (OSError, can.CanError) as exc:
+        logger.debug("bus shutdown: %s", exc)
+        can.BusABC.shutdown(bus)  # mark it shut down so __del__ does not retry
+
+
+def parse_host_port(text: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """``"127.0.0.1:0"`` -> ``("127.0.0.1", 0)``; ``"5000"`` -> ``(default_host, 5000)``."""
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = default_host, text
+    try:
+        port_number = int(port)
+    except ValueError:
+        raise ValueError(f"{text!r}: expected HOST:PORT, e.g. 127.0.0.1:0") from None
+    if not 0 <= port_number <= 65535:
+        raise ValueError(f"{text!r}: port outside 0..65535")
+    return host.strip("[]") or default_host, port_number
+
+
+def _is_loopback(host: str) -> bool:
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+class RemoteCanServer:
+    """python-can-remote websocket server hosted in this process.
+
+    Binds 127.0.0.1 on an ephemeral port by default; any non-loopback address
+    needs ``allow_non_loopback=True``. Each websocket client is connected to a
+    bus opened with ``interface``/``channel`` (server-side settings override the
+    client's request), so :meth:`local_config` gives the in-process side.
+
+    >>> with RemoteCanServer(channel="cdr") as server:   # doctest: +SKIP
+    ...     client = open_bus(f"remote:{server.url}")
+
+    :param host: address to bind.
+    :param port: TCP port, 0 for an ephemeral one (read it back from :attr:`port`).
+    :param channel: backend channel shared by the clients.
+    :param interface: backend interface (``virtual`` by default; ``socketcan`` to bridge a real bus).
+    :param allow_non_loopback: permit binding a non-loopback address.
+    :param bus_kwargs: further settings forced on every client's bus (e.g. ``bitrate``).
+    """
+
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        channel: str = "cdr",
+        interface: str = "virtual",
+        *,
+        allow_non_loopback: bool = False,
+        **bus_kwargs: Any,
+    ) -> None:
+        if not _is_loopback(host) and not allow_non_loopback:
+            raise ValueError(
+                f"refusing to bind the remote CAN server to {host!r}: only loopback unless "
+                "allow_non_loopback=True"
+            )
+        self.host = host
+        self.requested_port = port
+        self.channel = channel
+        self.interface = interface
+        self.bus_kwargs = dict(bus_kwargs)
+        self._server: Any = None
+        self._thread: threading.Thread | None = None
+
+    @property
+    def running(self) -> bool:
+        return self._server is not None
+
+    @property
+    def port(self) -> int:
+        """Bound TCP port (valid after :meth:`start`)."""
+        if self._server is None:
+            raise RuntimeError("server not started")
+        return int(self._server.server_port)
+
+    @property
+    def url(self) -> str:
+        """Websocket URL for clients, e.g. ``ws://127.0.0.1:54701/``."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"ws://{host}:{self.port}/"
+
+    def client_config(self) -> BusConfig:
+        """:class:`BusConfig` for a client of this server."""
+        return BusConfig("remote", self.url)
+
+    def local_config(self) -> BusConfig:
+        """:class:`BusConfig` for in-process code on the same bus as the clients."""
+        return BusConfig(self.interface, self.channel, kwargs=dict(self.bus_kwargs))
+
+    def start(self) -> RemoteCanServer:
+        """Bind and serve in a daemon thread. Returns self."""
+        if self._server is not None:
+            return self
+        from can_remote.server import RemoteServer  # imported lazily: optional at import time
+
+        config = {"interface": self.interface, "channel": self.channel, **self.bus_kwargs}
+        self._server = RemoteServer(self.host, self.requested_port, **config)
+        self._thread = threading.Thread(
+            target=self._server.serve_forever,
+            kwargs={"poll_interval": 0.05},
+            name=f"can-remote-server:{self.port}",
+            daemon=True,
+        )
+        self._thread.start()
+        logger.info("remote CAN server on %s (%s:%s)", self.url, self.interface, self.channel)
+        return self
+
+    def stop(self, timeout_s: float = 2.0) -> None:
+        """Stop accepting, close every client connection, release the port."""
+        server, self._server = self._server, None
+        if server is None:
+            return
+        server.shutdown()
+        for protocol in list(server.clients):
+            try:
+                protocol.close()  # websocket CLOSE; the client answers and the handler ends
+            except OSError:
+                pass
+        server.server_close()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            self._thread = None
+
+    def __enter__(self) -> RemoteCanServer:
+        return self.start()
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.stop()
