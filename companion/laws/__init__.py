@@ -1,0 +1,1 @@
+"""Control laws: roll/pitch (``attitude``) and yaw rate (``yaw``)."""

@@ -1,0 +1,79 @@
+"""Controller ids (READING.md §6) → law objects with the paper's default gains."""
+
+from __future__ import annotations
+
+from companion.barrier import ErrorBounds
+from companion.channel import ChannelLaw
+from companion.laws.attitude import BLC, NTSMBC, PID, ATTITUDE_RBF
+from companion.laws.yaw import AISMBC, ISMC_PARAMS, YAW_RBF, YawParams, YawPID
+from companion.rbf import RBFNetwork, RBFParams
+
+#: Roll and pitch controllers the paper compares.
+ATTITUDE_IDS: tuple[str, ...] = ("pid", "ntsmc", "blc", "ntsmbc", "ntsmbc_rbf")
+#: Yaw-rate controllers the paper compares.
+YAW_IDS: tuple[str, ...] = ("pid", "ismc", "ismbc", "aismbc", "aismbc_rbf")
+#: Circle scenario: id → (roll/pitch law id, yaw law id). The position loop is the same for all.
+CIRCLE_IDS: dict[str, tuple[str, str]] = {
+    "proposed": ("ntsmbc_rbf", "aismbc_rbf"),
+    "pid": ("pid", "pid"),
+    "smc": ("ntsmc", "ismc"),
+    "blc": ("blc", "ismc"),
+}
+
+
+def make_attitude_law(
+    controller_id: str,
+    inertia_kgm2: float,
+    bounds: ErrorBounds,
+    torque_limit_nm: float = float("inf"),
+    rbf: RBFParams = ATTITUDE_RBF,
+) -> ChannelLaw:
+    """A roll or pitch law by id (``ATTITUDE_IDS``), gains of Tables 1–2."""
+    if controller_id == "pid":
+        return PID(inertia_kgm2=inertia_kgm2, bounds=bounds, torque_limit_nm=torque_limit_nm)
+    if controller_id == "blc":
+        return BLC(inertia_kgm2=inertia_kgm2, bounds=bounds, torque_limit_nm=torque_limit_nm)
+    if controller_id in ("ntsmc", "ntsmbc", "ntsmbc_rbf"):
+        return NTSMBC(
+            inertia_kgm2=inertia_kgm2,
+            bounds=bounds,
+            barrier=controller_id != "ntsmc",
+            rbf=RBFNetwork(rbf) if controller_id == "ntsmbc_rbf" else None,
+            torque_limit_nm=torque_limit_nm,
+        )
+    raise ValueError(f"unknown roll/pitch controller {controller_id!r}; known: {ATTITUDE_IDS}")
+
+
+def make_yaw_law(
+    controller_id: str,
+    inertia_kgm2: float,
+    torque_limit_nm: float = float("inf"),
+    params: YawParams | None = None,
+    rbf: RBFParams = YAW_RBF,
+) -> ChannelLaw:
+    """A yaw law by id (``YAW_IDS``), gains of Table 3."""
+    if controller_id == "pid":
+        return YawPID(inertia_kgm2=inertia_kgm2, torque_limit_nm=torque_limit_nm)
+    if controller_id == "ismc":
+        return AISMBC(
+            params=params or ISMC_PARAMS,
+            inertia_kgm2=inertia_kgm2,
+            adaptive=False,
+            shaped=False,
+            torque_limit_nm=torque_limit_nm,
+        )
+    if controller_id == "ismbc":
+        return AISMBC(
+            params=params or ISMC_PARAMS,
+            inertia_kgm2=inertia_kgm2,
+            adaptive=False,
+            torque_limit_nm=torque_limit_nm,
+        )
+    if controller_id in ("aismbc", "aismbc_rbf"):
+        return AISMBC(
+            params=params or YawParams(),
+            inertia_kgm2=inertia_kgm2,
+            rbf=RBFNetwork(rbf) if controller_id == "aismbc_rbf" else None,
+            torque_limit_nm=torque_limit_nm,
+        )
+    raise ValueError(f"unknown yaw controller {controller_id!r}; known: {YAW_IDS}")
