@@ -1,0 +1,174 @@
+"""One MAVLink connection over a byte transport, on pymavlink's generated dialect.
+
+The hot path is pymavlink's own ``MAVLink.parse_buffer`` (receive) and
+``MAVLink.send`` / ``*_encode`` (transmit); ``mavutil`` is not used. Nothing
+read from the wire can raise out of :meth:`MavConnection.poll`: every bad input
+is counted by reason in :class:`LinkCounters` and dropped.
+"""
+
+from __future__ import annotations
+
+import select
+from dataclasses import dataclass, field
+from typing import Optional
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from .links import Transport
+
+MavMessage = mavlink.MAVLink_message
+
+
+@dataclass
+class LinkCounters:
+    """Receive/transmit statistics of one connection; every reject has its reason."""
+
+    bytes_received: int = 0
+    messages_received: int = 0  # well-formed messages accepted by the filter
+    bad_crc: int = 0            # frames whose checksum (or CRC_EXTRA) did not match
+    bad_prefix: int = 0         # bytes that were not the start of a frame (line noise)
+    bad_frame: int = 0          # other malformed frames (bad length, incompat flags)
+    truncated: int = 0          # datagrams that ended inside a frame
+    unknown_message: int = 0    # frames with a message id the dialect does not know
+    foreign_source: int = 0     # well-formed messages from another sysid/compid
+    seq_dropped: int = 0        # messages missing according to per-source sequence numbers
+    decode_error: int = 0       # anything else the parser threw
+    messages_sent: int = 0
+    bytes_sent: int = 0
+
+    @property
+    def rejected(self) -> int:
+        return (self.bad_crc + self.bad_prefix + self.bad_frame + self.truncated
+                + self.unknown_message + self.foreign_source + self.decode_error)
+
+
+@dataclass(frozen=True)
+class SourceFilter:
+    """Accept only messages from this system (and component; 0 = any component)."""
+
+    sysid: int
+    compid: int = 0
+
+    def accepts(self, sysid: int, compid: int) -> bool:
+        return sysid == self.sysid and (self.compid == 0 or compid == self.compid)
+
+
+class _TransportFile:
+    """The ``file`` pymavlink's ``MAVLink.send`` writes to."""
+
+    def __init__(self, transport: Transport, counters: LinkCounters) -> None:
+        self._transport = transport
+        self._counters = counters
+
+    def write(self, data: bytes) -> None:
+        self._transport.write(bytes(data))
+        self._counters.bytes_sent += len(data)
+        self._counters.messages_sent += 1
+
+
+def classify_bad_data(reason: str) -> str:
+    """Counter name for a pymavlink ``MAVLink_bad_data.reason`` (pure)."""
+    text = reason.lower()
+    if "crc" in text:
+        return "bad_crc"
+    if "prefix" in text:
+        return "bad_prefix"
+    return "bad_frame"
+
+
+def sequence_gap(last_seq: int, seq: int) -> int:
+    """Number of messages lost between two consecutive sequence numbers (mod 256)."""
+    return (seq - last_seq - 1) % 256
+
+
+class MavConnection:
+    """MAVLink endpoint: our identity, a transport, an optional source filter.
+
+    ``poll()`` never blocks and returns the accepted messages; ``send()`` packs
+    with our sysid/compid and sequence number. ``mav`` is the pymavlink object
+    whose ``*_encode`` methods build messages.
+    """
+
+    def __init__(self, transport: Transport, own_sysid: int, own_compid: int,
+                 source_filter: Optional[SourceFilter] = None) -> None:
+        self.transport = transport
+        self.counters = LinkCounters()
+        self.source_filter = source_filter
+        self.mav = mavlink.MAVLink(_TransportFile(transport, self.counters),
+                                   srcSystem=own_sysid, srcComponent=own_compid)
+        self._parser = self._new_parser()
+        self._last_seq: dict[tuple[int, int], int] = {}
+
+    @staticmethod
+    def _new_parser() -> mavlink.MAVLink:
+        parser = mavlink.MAVLink(None)
+        parser.robust_parsing = True
+        return parser
+
+    @property
+    def own_sysid(self) -> int:
+        return self.mav.srcSystem
+
+    @property
+    def own_compid(self) -> int:
+        return self.mav.srcComponent
+
+    def send(self, msg: MavMessage) -> None:
+        """Pack and write one message (our sysid/compid, next sequence number)."""
+        self.mav.send(msg)
+
+    def poll(self) -> list[MavMessage]:
+        """All messages received since the last call that pass the filter."""
+        accepted: list[MavMessage] = []
+        for chunk in self.transport.read():
+            self.counters.bytes_received += len(chunk)
+            self._parse_chunk(chunk, accepted)
+            if self.transport.is_datagram and self._parser.buf_len() > 0:
+                # A datagram carries whole frames; leftovers are a truncated frame.
+                self.counters.truncated += 1
+                self._parser = self._new_parser()
+        return accepted
+
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block up to ``timeout_s`` until the transport has data (select)."""
+        fds = self.transport.fileno_list()
+        if not fds:
+            return False
+        try:
+            ready, _, _ = select.select(fds, [], [], max(0.0, timeout_s))
+        except (OSError, ValueError):
+            return False
+        return bool(ready)
+
+    def _parse_chunk(self, chunk: bytes, out: list[MavMessage]) -> None:
+        try:
+            msgs = self._parser.parse_buffer(chunk) or []
+        except Exception:  # noqa: BLE001 - hostile input must not escape
+            self.counters.decode_error += 1
+            self._parser = self._new_parser()
+            return
+        for msg in msgs:
+            self._accept(msg, out)
+
+    def _accept(self, msg: MavMessage, out: list[MavMessage]) -> None:
+        if isinstance(msg, mavlink.MAVLink_bad_data):
+            name = classify_bad_data(str(msg.reason))
+            setattr(self.counters, name, getattr(self.counters, name) + 1)
+            return
+        if isinstance(msg, mavlink.MAVLink_unknown):
+            self.counters.unknown_message += 1
+            return
+        sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        key = (sysid, compid)
+        seq = msg.get_seq()
+        if key in self._last_seq:
+            self.counters.seq_dropped += sequence_gap(self._last_seq[key], seq)
+        self._last_seq[key] = seq
+        if self.source_filter is not None and not self.source_filter.accepts(sysid, compid):
+            self.counters.foreign_source += 1
+            return
+        self.counters.messages_received += 1
+        out.append(msg)
+
+    def close(self) -> None:
+        self.transport.close()

@@ -1,0 +1,14 @@
+"""PX4 stand-in: the autopilot side of the MAVLink link, stepped by the simulator.
+
+Public API: :class:`Px4StandIn`, :class:`Px4StandInConfig`,
+:class:`UdpEndpointConfig`, :class:`VehicleTelemetry`, :class:`ActuatorRequest`,
+:func:`run_realtime`.
+"""
+
+from .runner import run_realtime, start_realtime_thread
+from .standin import Px4StandIn, Px4StandInConfig, UdpEndpointConfig
+from .state import ActuatorRequest, StandInCounters
+from .telemetry import VehicleTelemetry, floating_body_telemetry
+
+__all__ = ["Px4StandIn", "Px4StandInConfig", "UdpEndpointConfig", "VehicleTelemetry", "ActuatorRequest",
+           "StandInCounters", "run_realtime", "start_realtime_thread", "floating_body_telemetry"]

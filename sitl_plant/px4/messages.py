@@ -1,0 +1,101 @@
+"""Encoders for the messages the stand-in sends, from typed state (pure)."""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from mavlink_bridge.px4_modes import Px4Mode, base_mode_flags
+
+from .state import ActuatorRequest
+from .telemetry import VehicleTelemetry, euler_to_quaternion
+
+M = mavlink
+PWM_DISARMED_US = 900
+PWM_MIN_US = 1000
+PWM_MAX_US = 2000
+HIGHRES_FIELDS_ACCEL_GYRO = 0x3F
+
+
+def time_boot_ms(t_s: float) -> int:
+    return int(round(t_s * 1000.0)) & 0xFFFFFFFF
+
+
+def time_usec(t_s: float) -> int:
+    return int(round(t_s * 1e6))
+
+
+def heartbeat(mav: M.MAVLink, mode: Px4Mode, armed: bool, failsafe: bool) -> M.MAVLink_message:
+    status = M.MAV_STATE_CRITICAL if failsafe else (M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY)
+    return mav.heartbeat_encode(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_PX4, base_mode_flags(mode, armed),
+                                mode.custom_mode, status)
+
+
+def sys_status(mav: M.MAVLink) -> M.MAVLink_message:
+    sensors = (M.MAV_SYS_STATUS_SENSOR_3D_GYRO | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+               | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION)
+    return mav.sys_status_encode(sensors, sensors, sensors, 100, 16000, -1, -1, 0, 0, 0, 0, 0, 0)
+
+
+def extended_sys_state(mav: M.MAVLink, armed: bool) -> M.MAVLink_message:
+    landed = M.MAV_LANDED_STATE_IN_AIR if armed else M.MAV_LANDED_STATE_ON_GROUND
+    return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
+
+
+def attitude(mav: M.MAVLink, t_s: float, v: VehicleTelemetry) -> M.MAVLink_message:
+    return mav.attitude_encode(time_boot_ms(t_s), v.roll_rad, v.pitch_rad, v.yaw_rad,
+                               v.rollspeed_rad_s, v.pitchspeed_rad_s, v.yawspeed_rad_s)
+
+
+def attitude_quaternion(mav: M.MAVLink, t_s: float, v: VehicleTelemetry) -> M.MAVLink_message:
+    w, x, y, z = euler_to_quaternion(v.roll_rad, v.pitch_rad, v.yaw_rad)
+    return mav.attitude_quaternion_encode(time_boot_ms(t_s), w, x, y, z, v.rollspeed_rad_s,
+                                          v.pitchspeed_rad_s, v.yawspeed_rad_s, [0.0, 0.0, 0.0, 0.0])
+
+
+def highres_imu(mav: M.MAVLink, t_s: float, v: VehicleTelemetry) -> M.MAVLink_message:
+    return mav.highres_imu_encode(time_usec(t_s), v.ax_m_s2, v.ay_m_s2, v.az_m_s2, v.rollspeed_rad_s,
+                                  v.pitchspeed_rad_s, v.yawspeed_rad_s, 0.21, 0.0, -0.43, 1013.25, 0.0,
+                                  -v.z_m, 20.0, HIGHRES_FIELDS_ACCEL_GYRO)
+
+
+def local_position_ned(mav: M.MAVLink, t_s: float, v: VehicleTelemetry) -> M.MAVLink_message:
+    return mav.local_position_ned_encode(time_boot_ms(t_s), v.x_m, v.y_m, v.z_m, v.vx_m_s, v.vy_m_s, v.vz_m_s)
+
+
+def home_position(mav: M.MAVLink, t_s: float, lat_deg: float, lon_deg: float, alt_m: float) -> M.MAVLink_message:
+    return mav.home_position_encode(int(lat_deg * 1e7), int(lon_deg * 1e7), int(alt_m * 1000), 0.0, 0.0, 0.0,
+                                    [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, time_usec(t_s))
+
+
+def timesync_beacon(mav: M.MAVLink, t_s: float) -> M.MAVLink_message:
+    return mav.timesync_encode(0, int(t_s * 1e9))
+
+
+def rotor_pwm_us(request: ActuatorRequest) -> list[int]:
+    """PWM of outputs 1-4 as PX4 would drive them (disarmed: PWM_DISARMED)."""
+    if not request.armed:
+        return [PWM_DISARMED_US] * 4
+    return [int(round(PWM_MIN_US + (PWM_MAX_US - PWM_MIN_US) * u)) for u in request.rotor_cmd_norm]
+
+
+def servo_output_raw(mav: M.MAVLink, t_s: float, request: ActuatorRequest) -> M.MAVLink_message:
+    pwm = rotor_pwm_us(request)
+    return mav.servo_output_raw_encode(time_usec(t_s) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+
+
+def actuator_output_status(mav: M.MAVLink, t_s: float, request: ActuatorRequest) -> M.MAVLink_message:
+    """ACTUATOR_OUTPUT_STATUS with the applied rotor commands 1-4 in [0, 1]."""
+    values = list(request.rotor_cmd_norm) + [0.0] * 28
+    return mav.actuator_output_status_encode(time_usec(t_s), 0x0F, values)
+
+
+def autopilot_version(mav: M.MAVLink, version: tuple[int, int, int], legacy_actuator: bool,
+                      uid: int) -> M.MAVLink_message:
+    caps = (M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+    if legacy_actuator:
+        caps |= M.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+    major, minor, patch = version
+    sw = (major << 24) | (minor << 16) | (patch << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
+    return mav.autopilot_version_encode(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid)

@@ -1,0 +1,63 @@
+"""What the stand-in applies, as typed values for the plant."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+from mavlink_bridge.profiles import SetpointProfile
+from mavlink_bridge.px4_modes import Px4Mode
+
+SAFE_ROTOR_CMD_NORM = (0.0, 0.0, 0.0, 0.0)
+SAFE_BODY_RATE_RAD_S = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class ActuatorRequest:
+    """Outputs the emulated PX4 applies at sim time ``t_s`` [s].
+
+    ``rotor_cmd_norm``: rotors 1-4 in [0, 1], safe values (0 = idle) unless armed,
+    not in failsafe and a direct-actuator profile is active and fresh.
+    ``body_rate_sp_rad_s`` (roll, pitch, yaw; body FRD) and ``thrust_sp_norm``
+    [0, 1] are the ``rates`` profile's setpoint for the plant's rate loop
+    (zero unless that profile is active).
+    """
+
+    t_s: float
+    armed: bool
+    mode: Px4Mode
+    failsafe_active: bool
+    profile: Optional[SetpointProfile]
+    rotor_cmd_norm: tuple[float, float, float, float] = SAFE_ROTOR_CMD_NORM
+    body_rate_sp_rad_s: tuple[float, float, float] = SAFE_BODY_RATE_RAD_S
+    thrust_sp_norm: float = 0.0
+    last_setpoint_t_s: Optional[float] = None
+    setpoints_received: int = 0
+
+    @property
+    def main_mode(self) -> int:
+        return self.mode.main
+
+    @property
+    def sub_mode(self) -> int:
+        return self.mode.sub
+
+
+@dataclass
+class StandInCounters:
+    """Everything the stand-in refused or ignored, by reason."""
+
+    setpoints_received: int = 0          # valid setpoint messages (any profile)
+    setpoints_non_finite: int = 0        # NaN/inf: rejected, never applied
+    setpoints_foreign_target: int = 0    # addressed to another system
+    setpoints_ignored_version: int = 0   # SET_ACTUATOR_CONTROL_TARGET when emulating >= v1.14
+    setpoints_unsupported: int = 0       # kinds the stand-in does not emulate (attitude, position)
+    commands_received: int = 0
+    commands_foreign_target: int = 0     # not for us: ignored, not acked
+    commands_unsupported: int = 0        # acked MAV_RESULT_UNSUPPORTED
+    commands_denied: int = 0             # acked DENIED / TEMPORARILY_REJECTED / FAILED
+    params_foreign_target: int = 0
+    messages_unhandled: int = 0          # well-formed, nothing to do (PING, GCS heartbeats, ...)
+    handler_errors: int = 0              # a handler raised: message dropped
+    telemetry_non_finite: int = 0        # steps whose telemetry was not finite: streams skipped
+    failsafes: int = 0
