@@ -92,10 +92,6 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
-    stop = threading.Event()
-    for signum in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(signum, lambda *_: stop.set())
-
     try:
         bus = open_bus(bus_config)
     except Exception as exc:  # interface missing (no SocketCAN here), bad channel, ...
@@ -104,6 +100,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             server.stop()
         return 2
 
+    stop = threading.Event()
+    previous = {}
+    if threading.current_thread() is threading.main_thread():
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            previous[signum] = signal.signal(signum, lambda *_: stop.set())
     pair = EmulatedDrivePair(bus, node_ids=args.nodes, config=drive_config)
     try:
         with RealTimeRunner(pair.step, period_s=args.period) as runner:
@@ -114,6 +115,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if runner.error is not None:
                 return 1
     finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
         if server is not None:
             server.stop()
         bus.shutdown()
