@@ -1,0 +1,224 @@
+"""Companion bridge against the PX4 stand-in over UDP and the pty serial link; bad input."""
+
+import math
+import os
+import socket
+import time
+
+import pytest
+from pymavlink.dialects.v20 import common as M
+
+from mavlink_bridge.companion import Companion, CompanionConfig
+from mavlink_bridge.profiles import RateSetpoint, RotorSetpoint, SetpointProfile
+from mavlink_bridge.px4_modes import HOLD, OFFBOARD, Px4MainMode
+from sitl_plant.px4 import (Px4StandIn, Px4StandInConfig, UdpEndpointConfig, VehicleTelemetry,
+                            start_realtime_thread)
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+class Rig:
+    """Stand-in stepped at 1 kHz sim time in a thread + a companion on one link."""
+
+    def __init__(self, transport: str, profile: SetpointProfile, px4_version=(1, 14, 0), tmp_path=None):
+        port = free_udp_port()
+        serial = str(tmp_path / "cdr-telem2") if transport == "serial" else None
+        self.standin = Px4StandIn(Px4StandInConfig(onboard_udp=UdpEndpointConfig(0, port), gcs_udp=None,
+                                                   serial_link_path=serial, px4_version=px4_version))
+        self.thread, self.stop = start_realtime_thread(self.standin, lambda _t, _r: VehicleTelemetry(x_m=3.0))
+        link = f"udpin://127.0.0.1:{port}" if transport == "udp" else f"serial://{serial}:921600"
+        self.companion = Companion(CompanionConfig(link=link, profile=profile))
+
+    def pump(self, duration_s: float, setpoint=None, rate_hz: float = 100.0) -> None:
+        """Service the companion for ``duration_s`` wall seconds, sending ``setpoint`` at ``rate_hz``."""
+        end = time.monotonic() + duration_s
+        next_sp = 0.0
+        while time.monotonic() < end:
+            now = time.monotonic()
+            if setpoint is not None and now >= next_sp:
+                self.companion.send_setpoint(setpoint)
+                next_sp = now + 1.0 / rate_hz
+            self.companion.service()
+            self.companion.connection.wait_readable(0.002)
+
+    def close(self):
+        self.stop.set()
+        self.thread.join(5.0)
+        self.companion.close()
+        self.standin.close()
+
+
+@pytest.fixture
+def rig_factory(tmp_path):
+    rigs = []
+
+    def make(transport="udp", profile=SetpointProfile.RATES, px4_version=(1, 14, 0)):
+        rig = Rig(transport, profile, px4_version, tmp_path)
+        rigs.append(rig)
+        return rig
+    yield make
+    for rig in rigs:
+        rig.close()
+
+
+@pytest.mark.parametrize("transport", ["udp", "serial"])
+def test_streams_arm_offboard_rates_and_hold(rig_factory, transport):
+    rig = rig_factory(transport, SetpointProfile.RATES)
+    c, s = rig.companion, rig.standin
+    assert c.wait_heartbeat(5.0)
+    assert c.state.mode.main == Px4MainMode.MANUAL and not c.state.armed
+    requests = c.request_streams()
+    assert [r.ok for r in requests] == [True, True]
+    c.reset_rate_measurement()
+    rig.pump(0.6)
+    assert c.measured_rate_hz(M.MAVLINK_MSG_ID_ATTITUDE) == pytest.approx(250.0, rel=0.05)
+    assert c.measured_rate_hz(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED) == pytest.approx(50.0, rel=0.1)
+    assert c.latest["LOCAL_POSITION_NED"].x == pytest.approx(3.0)
+
+    # OFFBOARD is refused without a setpoint stream
+    refused = c.set_offboard()
+    assert refused.result == M.MAV_RESULT_TEMPORARILY_REJECTED and not refused.ok
+
+    assert c.arm().ok and s.actuator_request.armed
+    sp = RateSetpoint(0.2, -0.1, 0.05, 0.45)
+    rig.pump(0.3, sp)
+    outcome = c.set_offboard()
+    assert outcome.ok and c.state.mode == OFFBOARD
+    rig.pump(0.2, sp)
+    req = s.actuator_request
+    assert req.profile is SetpointProfile.RATES
+    assert req.body_rate_sp_rad_s == pytest.approx((0.2, -0.1, 0.05), rel=1e-6)
+    assert req.thrust_sp_norm == pytest.approx(0.45)
+
+    # a non-finite setpoint never leaves the companion
+    before = s.setpoints_received
+    assert not c.send_setpoint(RateSetpoint(math.nan, 0.0, 0.0, 0.5))
+    assert c.setpoints.rejected_non_finite == 1
+
+    assert c.set_hold().ok and c.state.mode == HOLD
+    assert s.actuator_request.profile is None  # HOLD: the stand-in drives nothing
+    assert c.disarm().ok and not s.actuator_request.armed
+    assert s.counters.setpoints_non_finite == 0 and s.setpoints_received >= before
+    if transport == "serial":
+        assert os.path.islink(s.serial_path)
+
+
+def test_actuator_set_profile_applies_on_v114(rig_factory):
+    rig = rig_factory("udp", SetpointProfile.ACTUATOR_SET)
+    c, s = rig.companion, rig.standin
+    assert c.wait_heartbeat(5.0) and c.arm().ok
+    sp = RotorSetpoint((0.1, 0.2, 0.3, 0.4))
+    rig.pump(0.3, sp)
+    assert c.set_offboard().ok  # kept alive by the profile's zero-rate keep-alive
+    rig.pump(0.3, sp)
+    req = s.actuator_request
+    assert req.profile is SetpointProfile.ACTUATOR_SET
+    assert req.rotor_cmd_norm == pytest.approx((0.1, 0.2, 0.3, 0.4), abs=1e-6)
+    assert c.setpoints.keepalives_sent >= 2
+    status = c.latest["ACTUATOR_OUTPUT_STATUS"]
+    rig.pump(0.2, sp)
+    status = c.latest["ACTUATOR_OUTPUT_STATUS"]
+    assert list(status.actuator[:4]) == pytest.approx([0.1, 0.2, 0.3, 0.4], abs=1e-6)
+    assert list(c.latest["SERVO_OUTPUT_RAW"].__dict__[f"servo{i}_raw"] for i in range(1, 5)) == [1100, 1200, 1300, 1400]
+
+
+def test_actuator_set_unsupported_before_v114(rig_factory):
+    rig = rig_factory("udp", SetpointProfile.ACTUATOR_SET, px4_version=(1, 13, 3))
+    c = rig.companion
+    assert c.wait_heartbeat(5.0)
+    out = c.command_long(M.MAV_CMD_DO_SET_ACTUATOR, (0.0, 0.0, 0.0, 0.0, math.nan, math.nan, 0.0))
+    assert out.result == M.MAV_RESULT_UNSUPPORTED
+
+
+def test_actuator_legacy_applies_on_v113(rig_factory):
+    rig = rig_factory("udp", SetpointProfile.ACTUATOR_LEGACY, px4_version=(1, 13, 3))
+    c, s = rig.companion, rig.standin
+    assert c.wait_heartbeat(5.0) and c.arm().ok
+    sp = RotorSetpoint((0.5, 0.6, 0.7, 0.8))
+    rig.pump(0.3, sp)
+    assert c.set_offboard().ok
+    rig.pump(0.2, sp)
+    req = s.actuator_request
+    assert req.profile is SetpointProfile.ACTUATOR_LEGACY
+    assert req.rotor_cmd_norm == pytest.approx((0.5, 0.6, 0.7, 0.8), abs=1e-6)
+
+
+def test_actuator_legacy_ignored_on_v114(rig_factory):
+    rig = rig_factory("udp", SetpointProfile.ACTUATOR_LEGACY, px4_version=(1, 14, 0))
+    c, s = rig.companion, rig.standin
+    assert c.wait_heartbeat(5.0) and c.arm().ok
+    rig.pump(0.3, RotorSetpoint((0.5, 0.6, 0.7, 0.8)))
+    assert s.counters.setpoints_ignored_version > 10
+    assert s.setpoints_received == 0
+    assert c.set_offboard().result == M.MAV_RESULT_TEMPORARILY_REJECTED  # no stream PX4 would accept
+    assert s.actuator_request.rotor_cmd_norm == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_bad_input_to_standin_is_counted_and_ignored(rig_factory):
+    rig = rig_factory("udp", SetpointProfile.RATES)
+    c, s = rig.companion, rig.standin
+    assert c.wait_heartbeat(5.0)
+    port = s.udp_port("onboard")
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dst = ("127.0.0.1", port)
+    rogue = M.MAVLink(None, 42, 190)
+    try:
+        raw.sendto(bytes(range(256)).replace(b"\xfd", b"").replace(b"\xfe", b""), dst)
+        raw.sendto(os.urandom(200), dst)
+        bad = bytearray(rogue.heartbeat_encode(6, 8, 0, 0, 4).pack(rogue)); bad[-2] ^= 0x55
+        raw.sendto(bytes(bad), dst)
+        raw.sendto(rogue.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                   .pack(rogue)[:14], dst)                                               # truncated
+        raw.sendto(rogue.command_long_encode(7, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+                   .pack(rogue), dst)                                                    # other sysid's command
+        raw.sendto(rogue.set_attitude_target_encode(0, 7, 1, 128, [1, 0, 0, 0], 1, 1, 1, 1).pack(rogue), dst)
+        raw.sendto(rogue.set_attitude_target_encode(0, 1, 1, 128, [1, 0, 0, 0], math.nan, 0, 0, 0.5)
+                   .pack(rogue), dst)                                                    # non-finite setpoint
+        raw.sendto(rogue.command_long_encode(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 0)
+                   .pack(rogue), dst)                                                    # unsupported, acked
+        raw.sendto(rogue.command_long_encode(1, 1, M.MAV_CMD_DO_SET_ACTUATOR, 0, math.nan, 0, 0, 0, 0, 0, 0)
+                   .pack(rogue), dst)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and s.counters.commands_unsupported < 1:
+            time.sleep(0.01)
+        time.sleep(0.1)
+    finally:
+        raw.close()
+    lc = s.link_counters()["onboard"]
+    assert lc.bad_prefix >= 1 and lc.bad_crc >= 1 and lc.truncated >= 1
+    assert s.counters.commands_foreign_target == 1
+    assert s.counters.setpoints_foreign_target == 1
+    assert s.counters.setpoints_non_finite == 2
+    assert s.counters.commands_unsupported == 1
+    assert s.counters.handler_errors == 0
+    assert not s.actuator_request.armed and s.setpoints_received == 0
+    # the link still works afterwards
+    assert c.arm().ok
+
+
+def test_companion_filters_foreign_autopilot(rig_factory):
+    rig = rig_factory("udp", SetpointProfile.RATES)
+    c = rig.companion
+    assert c.wait_heartbeat(5.0)
+    rig.pump(0.1)
+    heartbeats = c.state.heartbeats
+    rogue = M.MAVLink(None, 9, 1)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        port = c.connection.transport.local_address[1]
+        for _ in range(3):  # an armed OFFBOARD heartbeat from another vehicle
+            raw.sendto(rogue.heartbeat_encode(2, 12, 129, 6 << 16, 4).pack(rogue), ("127.0.0.1", port))
+        c.wait_until(lambda: c.connection.counters.foreign_source >= 3, 2.0)
+    finally:
+        raw.close()
+    assert c.connection.counters.foreign_source == 3
+    assert not c.state.armed and c.state.mode.main == Px4MainMode.MANUAL
+    assert c.state.heartbeats == heartbeats
