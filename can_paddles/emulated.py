@@ -49,7 +49,6 @@ from .protocol import (
     ControlMode,
     EncoderEstimates,
     Estop,
-    Frame,
     GetError,
     Heartbeat,
     InputMode,
