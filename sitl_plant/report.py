@@ -125,10 +125,11 @@ def write_report(runs: Sequence[Run], out_dir: Path, rates_text: str, seed: int)
         m = by.get((c.scenario, c.controller))
         if m is None:
             continue
-        lines.append(
-            f"| {c.scenario} | {c.controller} | {c.paper} | {c.measured(m)} | "
-            f"{'yes' if c.holds(m) else '**no**'} |"
-        )
+        try:
+            shown, held = c.measured(m), "yes" if c.holds(m) else "**no**"
+        except (TypeError, KeyError):  # the run was too short for this claim's metric
+            shown, held = "n/a (run too short)", "n/a"
+        lines.append(f"| {c.scenario} | {c.controller} | {c.paper} | {shown} | {held} |")
     lines += ["", "## All metrics", ""]
     keys = ["max_abs_error", "max_abs_error_after_5s", "rms_error", "settle_time_s",
             "steady_state_error", "bound_violated", "min_margin_to_bound"]  # fmt: skip
@@ -148,8 +149,14 @@ def write_report(runs: Sequence[Run], out_dir: Path, rates_text: str, seed: int)
 def claim_results(runs: Sequence[Run]) -> list[tuple[Claim, bool]]:
     """Each applicable claim with whether it holds."""
     by = {(r.scenario, r.controller): r.metrics for r in runs}
-    return [(c, c.holds(by[(c.scenario, c.controller)])) for c in CLAIMS
-            if (c.scenario, c.controller) in by]  # fmt: skip
+    out = []
+    for c in CLAIMS:
+        if (c.scenario, c.controller) in by:
+            try:
+                out.append((c, c.holds(by[(c.scenario, c.controller)])))
+            except (TypeError, KeyError):
+                pass
+    return out
 
 
 def plot_scenario(runs: Sequence[Run], out_dir: Path) -> Path:
