@@ -455,7 +455,11 @@ class Px4StandIn:
             self._announce_state()
 
     def _announce_state(self) -> None:
-        """PX4 sends a HEARTBEAT at once when arming state or mode change."""
+        """PX4 sends a HEARTBEAT at once when arming state or mode change.
+
+        The applied outputs are recomputed first, so that nobody sees the new
+        state on the wire before :attr:`actuator_request` shows it."""
+        self._request = self._compute_request(self.t_s)
         for ep in self.endpoints.values():
             self._send_stream(ep, M.MAVLINK_MSG_ID_HEARTBEAT)
             ep.schedule.send_now(M.MAVLINK_MSG_ID_HEARTBEAT, self.t_s)
