@@ -131,6 +131,7 @@ class Px4StandIn:
         self._rates: Optional[tuple[tuple[float, float, float], float, float]] = None
         self._last_setpoint_t: Optional[float] = None
         self._telemetry = VehicleTelemetry()
+        self._telemetry_ok = True
         self._request = self._compute_request(0.0)
 
     # --- endpoints ------------------------------------------------------------------------
@@ -186,7 +187,13 @@ class Px4StandIn:
 
     # --- the step -------------------------------------------------------------------------
     def step(self, t_s: float, telemetry: VehicleTelemetry) -> ActuatorRequest:
-        """Advance to sim time ``t_s`` [s] with the plant's ``telemetry``."""
+        """Advance to sim time ``t_s`` [s] with the plant's ``telemetry``: receive, then transmit."""
+        request = self.receive(t_s, telemetry)
+        self.transmit()
+        return request
+
+    def receive(self, t_s: float, telemetry: VehicleTelemetry) -> ActuatorRequest:
+        """Drain all endpoints at sim time ``t_s`` [s], run the failsafe; the applied outputs."""
         self.t_s = float(t_s)
         if is_finite_telemetry(telemetry):
             self._telemetry = telemetry
@@ -197,11 +204,27 @@ class Px4StandIn:
         self._drain_all()
         self._run_failsafe()
         self._request = self._compute_request(self.t_s)
+        self._telemetry_ok = telemetry_ok
+        return self._request
+
+    def transmit(self) -> list[int]:
+        """Send every stream due at the time of the last :meth:`receive`; returns their ids.
+
+        ``step`` = ``receive`` + ``transmit``. A lockstep simulator calls them apart to act
+        on a mode change (e.g. start its physics) before the telemetry of that instant goes out.
+        """
+        sent: list[int] = []
         for ep in self.endpoints.values():
             for msg_id in ep.schedule.due(self.t_s):
-                if telemetry_ok or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+                if self._telemetry_ok or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._send_stream(ep, msg_id)
-        return self._request
+                    sent.append(msg_id)
+        return sent
+
+    def restart_streams(self, t_s: float) -> None:
+        """Restart every enabled stream's period at ``t_s`` (phase-align them, for lockstep)."""
+        for ep in self.endpoints.values():
+            ep.schedule.restart(t_s)
 
     def wait_for_setpoints(self, after_count: int, timeout_s: float) -> bool:
         """Block (select on all endpoints, wall clock) until more than ``after_count``

@@ -86,3 +86,9 @@ class StreamSchedule:
         """Restart a stream's period at ``t_s`` (used after an out-of-band send)."""
         if msg_id in self._streams and not math.isinf(self._streams[msg_id].interval_s):
             self._streams[msg_id].next_due_s = t_s + self._streams[msg_id].interval_s
+
+    def restart(self, t_s: float) -> None:
+        """Make every enabled stream due at ``t_s`` (phase-aligns them to ``t_s``)."""
+        for s in self._streams.values():
+            if not math.isinf(s.interval_s):
+                s.next_due_s = t_s
