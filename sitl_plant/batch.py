@@ -472,7 +472,7 @@ class NoiseSource(Protocol):
 class GeneratorNoise:
     """One numpy ``Generator`` (PCG64) per run, seeded by that run's seed: chunking-independent."""
 
-    seeds: tuple[int, ...]
+    seeds: tuple[int | np.random.SeedSequence, ...]
     _gens: list[np.random.Generator] = field(init=False)
 
     def __post_init__(self) -> None:
