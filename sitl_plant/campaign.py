@@ -530,7 +530,10 @@ def plot_histograms(result: CampaignResult, path: Path) -> None:
                       fontsize=8)  # fmt: skip
         st = np.asarray(m["settle_time_s"], dtype=float)
         ax = axes[1, j]
-        ax.hist(st[np.isfinite(st)], bins=30, color="C1")
+        if np.isfinite(st).any():
+            ax.hist(st[np.isfinite(st)], bins=30, color="C1")
+        else:
+            ax.text(0.5, 0.5, "no run settles", ha="center", va="center", transform=ax.transAxes)
         ax.set_xlabel(f"settle time (s); never: {np.mean(~np.isfinite(st)):.1%}", fontsize=8)
         for a in axes[:, j]:
             a.tick_params(labelsize=7)
