@@ -21,6 +21,8 @@ from typing import Callable, Optional
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.inputs import AttitudeSample, PositionSample, TelemetryGuard
+
 from .budget import LinkBudget, link_budget
 from .connection import MavConnection, MavMessage, SourceFilter
 from .links import open_transport, parse_link
@@ -28,6 +30,7 @@ from .profiles import (MavTarget, NonFiniteSetpoint, RateSetpoint, RotorSetpoint
                        SetpointProfile, encode_actuator_legacy, encode_actuator_set, encode_rates,
                        profile_message_ids, validate_finite)
 from .px4_modes import HOLD, OFFBOARD, Px4Mode, decode_custom_mode, do_set_mode_params
+from .signing import LinkSigning, SigningConfig
 
 log = logging.getLogger(__name__)
 
@@ -51,6 +54,7 @@ class CompanionConfig:
     command_attempts: int = 3
     state_confirm_timeout_s: float = 2.5    # heartbeat must show the state within this
     offboard_keepalive_hz: float = 10.0     # zero-rate SET_ATTITUDE_TARGET with actuator-set
+    signing: Optional[SigningConfig] = None  # MAVLink 2 signing (None = unsigned link)
 
 
 @dataclass(frozen=True)
@@ -127,8 +131,10 @@ class Companion:
         self.target = MavTarget(config.autopilot_sysid, config.autopilot_compid)
         self.link_spec = parse_link(config.link)
         if connection is None:
+            signing = LinkSigning(config.signing) if config.signing is not None else None
             connection = MavConnection(open_transport(self.link_spec), config.own_sysid, config.own_compid,
-                                       SourceFilter(config.autopilot_sysid, config.autopilot_compid))
+                                       SourceFilter(config.autopilot_sysid, config.autopilot_compid),
+                                       signing=signing)
         self.connection = connection
         self._clock = clock
         self._t0 = clock()
@@ -136,6 +142,9 @@ class Companion:
         self._next_keepalive_s = -math.inf
         self.state: Optional[AutopilotState] = None
         self.latest: dict[str, MavMessage] = {}
+        self.guard = TelemetryGuard()
+        self.attitude: Optional[AttitudeSample] = None   # last validated attitude (for the controllers)
+        self.position: Optional[PositionSample] = None   # last validated local position
         self.setpoints = SetpointCounters()
         self._acks: dict[int, int] = {}
         self._stamps_ms: dict[int, deque[int]] = {}
@@ -168,8 +177,14 @@ class Companion:
         elif msg_id == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
             if msg.target_system in (0, self.config.own_sysid):
                 self._acks[msg.command] = msg.result
-        elif msg_id in (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED):
+        elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             self._stamps_ms.setdefault(msg_id, deque(maxlen=4096)).append(msg.time_boot_ms)
+            self.attitude = self.guard.attitude(msg) or self.attitude
+        elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
+            self.attitude = self.guard.attitude_quaternion(msg) or self.attitude
+        elif msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            self._stamps_ms.setdefault(msg_id, deque(maxlen=4096)).append(msg.time_boot_ms)
+            self.position = self.guard.local_position(msg) or self.position
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
         """Service the link until ``predicate()`` holds or ``timeout_s`` of wall time passed."""

@@ -15,6 +15,7 @@ from typing import Optional
 from pymavlink.dialects.v20 import common as mavlink
 
 from .links import Transport
+from .signing import LinkSigning
 
 MavMessage = mavlink.MAVLink_message
 
@@ -33,13 +34,20 @@ class LinkCounters:
     foreign_source: int = 0     # well-formed messages from another sysid/compid
     seq_dropped: int = 0        # messages missing according to per-source sequence numbers
     decode_error: int = 0       # anything else the parser threw
+    unsigned: int = 0           # unsigned frames refused because signing is required
+    bad_signature: int = 0      # signed frames whose signature/timestamp failed (wrong key, replay)
     messages_sent: int = 0
     bytes_sent: int = 0
 
     @property
     def rejected(self) -> int:
         return (self.bad_crc + self.bad_prefix + self.bad_frame + self.truncated
-                + self.unknown_message + self.foreign_source + self.decode_error)
+                + self.unknown_message + self.foreign_source + self.decode_error
+                + self.unsigned + self.bad_signature)
+
+    def as_dict(self) -> dict[str, int]:
+        """All counters by name."""
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
 
 
 @dataclass(frozen=True)
@@ -67,8 +75,13 @@ class _TransportFile:
 
 
 def classify_bad_data(reason: str) -> str:
-    """Counter name for a pymavlink ``MAVLink_bad_data.reason`` (pure)."""
+    """Counter name for a pymavlink ``MAVLink_bad_data.reason`` (pure).
+
+    "signature" is refined by the connection into ``unsigned`` / ``bad_signature``.
+    """
     text = reason.lower()
+    if "signature" in text:
+        return "signature"
     if "crc" in text:
         return "bad_crc"
     if "prefix" in text:
@@ -87,22 +100,31 @@ class MavConnection:
     ``poll()`` never blocks and returns the accepted messages; ``send()`` packs
     with our sysid/compid and sequence number. ``mav`` is the pymavlink object
     whose ``*_encode`` methods build messages.
+
+    ``signing`` (optional): every frame sent is signed; received frames are checked
+    and, when the config requires it, unsigned or wrongly signed ones are refused and
+    counted (``unsigned``, ``bad_signature``) before any filter or handler sees them.
     """
 
     def __init__(self, transport: Transport, own_sysid: int, own_compid: int,
-                 source_filter: Optional[SourceFilter] = None) -> None:
+                 source_filter: Optional[SourceFilter] = None,
+                 signing: Optional[LinkSigning] = None) -> None:
         self.transport = transport
         self.counters = LinkCounters()
         self.source_filter = source_filter
+        self.signing = signing
         self.mav = mavlink.MAVLink(_TransportFile(transport, self.counters),
                                    srcSystem=own_sysid, srcComponent=own_compid)
+        if signing is not None:
+            signing.arm_transmitter(self.mav)
         self._parser = self._new_parser()
         self._last_seq: dict[tuple[int, int], int] = {}
 
-    @staticmethod
-    def _new_parser() -> mavlink.MAVLink:
+    def _new_parser(self) -> mavlink.MAVLink:
         parser = mavlink.MAVLink(None)
         parser.robust_parsing = True
+        if self.signing is not None:
+            self.signing.arm_parser(parser)  # shared state: replay protection survives a reset
         return parser
 
     @property
@@ -114,7 +136,9 @@ class MavConnection:
         return self.mav.srcComponent
 
     def send(self, msg: MavMessage) -> None:
-        """Pack and write one message (our sysid/compid, next sequence number)."""
+        """Pack and write one message (our sysid/compid, next sequence number; signed if configured)."""
+        if self.signing is not None:
+            self.signing.before_send(self.mav)
         self.mav.send(msg)
 
     def poll(self) -> list[MavMessage]:
@@ -145,6 +169,8 @@ class MavConnection:
             msgs = self._parser.parse_buffer(chunk) or []
         except Exception:  # noqa: BLE001 - hostile input must not escape
             self.counters.decode_error += 1
+            if self.signing is not None:
+                self.signing.discard_pending()
             self._parser = self._new_parser()
             return
         for msg in msgs:
@@ -153,6 +179,8 @@ class MavConnection:
     def _accept(self, msg: MavMessage, out: list[MavMessage]) -> None:
         if isinstance(msg, mavlink.MAVLink_bad_data):
             name = classify_bad_data(str(msg.reason))
+            if name == "signature":
+                name = self.signing.pop_reject_reason() if self.signing is not None else "bad_signature"
             setattr(self.counters, name, getattr(self.counters, name) + 1)
             return
         if isinstance(msg, mavlink.MAVLink_unknown):

@@ -17,6 +17,7 @@ not fit are dropped and counted in ``write_errors``). Server sockets bind to
 from __future__ import annotations
 
 import errno
+import ipaddress
 import os
 import socket
 from dataclasses import dataclass
@@ -26,6 +27,16 @@ LinkScheme = Literal["udpin", "udpout", "tcpin", "tcpout", "serial"]
 
 DEFAULT_BIND_HOST = "127.0.0.1"
 _READ_CHUNK_BYTES = 65536
+
+
+def is_loopback_host(host: str) -> bool:
+    """True for ``localhost`` and loopback IP addresses (127.0.0.0/8, ::1) (pure)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 class LinkStringError(ValueError):

@@ -29,6 +29,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gcs-port", type=int, default=18570, help="local UDP port of the GCS link (0 = off)")
     p.add_argument("--gcs-remote-port", type=int, default=14550)
     p.add_argument("--bind", default="127.0.0.1", help="address to bind (default loopback only)")
+    p.add_argument("--allow-non-loopback", action="store_true",
+                   help="permit a --bind address that is not loopback (exposes the vehicle's links)")
     p.add_argument("--tcp-port", type=int, default=None, help="also serve MAVLink on this TCP port")
     p.add_argument("--serial-link", default="/tmp/cdr-telem2",
                    help="symlink to the pty the companion opens as TELEM2 ('' = no pty)")
@@ -46,8 +48,12 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         gcs_udp=UdpEndpointConfig(args.gcs_port, args.gcs_remote_port, args.bind) if args.gcs_port else None,
         tcp_port=args.tcp_port, tcp_bind_host=args.bind,
         serial_link_path=args.serial_link or None, px4_version=parse_version(args.px4_version),
-        com_of_loss_t_s=args.com_of_loss_t, com_obl_rc_act=args.com_obl_rc_act)
-    standin = Px4StandIn(config)
+        com_of_loss_t_s=args.com_of_loss_t, com_obl_rc_act=args.com_obl_rc_act,
+        allow_non_loopback=args.allow_non_loopback)
+    try:
+        standin = Px4StandIn(config)
+    except ValueError as exc:
+        build_parser().error(str(exc))
     print(f"PX4 stand-in v{'.'.join(map(str, config.px4_version))}: onboard udp "
           f"{args.bind}:{standin.udp_port('onboard')} -> {args.onboard_remote_port}", flush=True)
     if standin.serial_path:

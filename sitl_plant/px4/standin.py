@@ -20,9 +20,10 @@ from typing import Callable, Mapping, Optional
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_bridge.connection import LinkCounters, MavConnection, MavMessage
-from mavlink_bridge.links import FdTransport, TcpServerTransport, Transport, UdpTransport
+from mavlink_bridge.links import FdTransport, TcpServerTransport, Transport, UdpTransport, is_loopback_host
 from mavlink_bridge.profiles import SetpointProfile, clamp, decode_actuator_values
 from mavlink_bridge.px4_modes import (HOLD, Px4AutoSubMode, Px4MainMode, Px4Mode)
+from mavlink_bridge.signing import LinkSigning, SigningConfig
 
 from . import messages as enc
 from .params import (CDR_PX4_VER, COM_OBL_RC_ACT, COM_OF_LOSS_T, ParamStore, decode_param_value,
@@ -47,6 +48,12 @@ SETTABLE_MAIN_MODES = frozenset({Px4MainMode.MANUAL, Px4MainMode.ALTCTL, Px4Main
 SETTABLE_AUTO_SUBS = frozenset({Px4AutoSubMode.TAKEOFF, Px4AutoSubMode.LOITER, Px4AutoSubMode.MISSION,
                                 Px4AutoSubMode.RTL, Px4AutoSubMode.LAND})
 ARM_FORCE_MAGIC = 21196
+PARAM_MESSAGE_IDS = frozenset({M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
+                               M.MAVLINK_MSG_ID_PARAM_SET})
+#: Messages that command the vehicle: subject to ``Px4StandInConfig.command_sources``.
+CONTROL_MESSAGE_IDS = frozenset({M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT,
+                                 M.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET, M.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET,
+                                 M.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_PARAM_SET})
 RATES_IGNORE_MASK = (M.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE | M.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
                      | M.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE)
 
@@ -85,6 +92,17 @@ class Px4StandInConfig:
     home_lat_deg: float = 47.397742
     home_lon_deg: float = 8.545594
     home_alt_m: float = 488.0
+    signing: Optional[SigningConfig] = None     # MAVLink 2 signing on every endpoint (None = off)
+    # Systems whose commands, setpoints and PARAM_SETs are obeyed (None = any, as PX4);
+    # e.g. (1, 255): the companion's system and the GCS. Others are ignored and counted.
+    command_sources: Optional[tuple[int, ...]] = None
+    # Endpoints bind loopback; any other bind address is refused unless this is set.
+    allow_non_loopback: bool = False
+
+    def bind_hosts(self) -> list[str]:
+        """Addresses the configured UDP/TCP endpoints would bind."""
+        hosts = [udp.bind_host for udp in (self.onboard_udp, self.gcs_udp) if udp is not None]
+        return hosts + ([self.tcp_bind_host] if self.tcp_port is not None else [])
 
 
 @dataclass
@@ -136,11 +154,16 @@ class Px4StandIn:
 
     # --- endpoints ------------------------------------------------------------------------
     def _add(self, name: str, transport: Transport, **extra) -> None:
-        conn = MavConnection(transport, self.config.sysid, self.config.compid)
+        signing = LinkSigning(self.config.signing) if self.config.signing is not None else None
+        conn = MavConnection(transport, self.config.sysid, self.config.compid, signing=signing)
         self.endpoints[name] = Endpoint(name, conn, StreamSchedule(self.config.stream_rates_hz), **extra)
 
     def _open_endpoints(self) -> None:
         c = self.config
+        exposed = [h for h in c.bind_hosts() if not is_loopback_host(h)]
+        if exposed and not c.allow_non_loopback:
+            raise ValueError(f"refusing to bind the stand-in to {exposed}: loopback only unless "
+                             "allow_non_loopback=True (CLI: --allow-non-loopback)")
         for name, udp in (("onboard", c.onboard_udp), ("gcs", c.gcs_udp)):
             if udp is not None:
                 self._add(name, UdpTransport((udp.bind_host, udp.local_port), (udp.remote_host, udp.remote_port)))
@@ -269,8 +292,20 @@ class Px4StandIn:
         comp_ok = target_component in (self.config.compid, 0)
         return sys_ok and comp_ok
 
+    def _source_allowed(self, msg: MavMessage) -> bool:
+        sources = self.config.command_sources
+        return sources is None or msg.get_srcSystem() in sources
+
     def _handle(self, ep: Endpoint, msg: MavMessage) -> None:
         msg_id = msg.get_msgId()
+        if msg_id in CONTROL_MESSAGE_IDS and not self._source_allowed(msg):
+            if msg_id in (M.MAVLINK_MSG_ID_COMMAND_LONG, M.MAVLINK_MSG_ID_COMMAND_INT):
+                self.counters.commands_foreign_source += 1
+            elif msg_id in PARAM_MESSAGE_IDS:
+                self.counters.params_foreign_source += 1
+            else:
+                self.counters.setpoints_foreign_source += 1
+            return
         if msg_id == M.MAVLINK_MSG_ID_COMMAND_LONG:
             self._handle_command(ep, msg, msg.command, (msg.param1, msg.param2, msg.param3, msg.param4,
                                                          msg.param5, msg.param6, msg.param7))
@@ -287,10 +322,10 @@ class Px4StandIn:
                 return
             self.counters.setpoints_unsupported += 1  # keeps OFFBOARD alive like PX4, drives nothing here
             self._note_liveness()
-        elif msg_id in (M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
-                        M.MAVLINK_MSG_ID_PARAM_SET):
+        elif msg_id in PARAM_MESSAGE_IDS:
             self._handle_param(ep, msg)
         elif msg_id == M.MAVLINK_MSG_ID_TIMESYNC:
+            self.counters.timesync_received += 1
             if msg.tc1 == 0:
                 ep.connection.send(ep.connection.mav.timesync_encode(int(self.t_s * 1e9), msg.ts1))
         else:
@@ -430,6 +465,7 @@ class Px4StandIn:
             return M.MAV_RESULT_UNSUPPORTED   # added in PX4 v1.14
         if not math.isfinite(p[6]) or int(p[6]) != 0:
             return M.MAV_RESULT_UNSUPPORTED   # only actuator set 1-6 (index 0)
+        self.counters.setpoints_from_commands += 1   # the command is also counted as a setpoint outcome
         if not all(math.isfinite(v) for v in p[:4]):
             self.counters.setpoints_non_finite += 1
             return M.MAV_RESULT_DENIED
@@ -449,6 +485,7 @@ class Px4StandIn:
         if not self._for_us(msg.target_system, msg.target_component):
             self.counters.params_foreign_target += 1
             return
+        self.counters.params_received += 1
         msg_id = msg.get_msgId()
         if msg_id == M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST:
             for name in self.params.names():

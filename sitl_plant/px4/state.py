@@ -57,7 +57,26 @@ class StandInCounters:
     commands_unsupported: int = 0        # acked MAV_RESULT_UNSUPPORTED
     commands_denied: int = 0             # acked DENIED / TEMPORARILY_REJECTED / FAILED
     params_foreign_target: int = 0
+    params_received: int = 0             # PARAM_REQUEST_LIST / _READ / PARAM_SET for us (handled)
+    commands_foreign_source: int = 0     # from a system not in ``command_sources``: ignored, not acked
+    setpoints_foreign_source: int = 0    # likewise for setpoints
+    params_foreign_source: int = 0       # PARAM_SET from a system not in ``command_sources``
+    timesync_received: int = 0
+    setpoints_from_commands: int = 0     # DO_SET_ACTUATOR commands that also counted a setpoint outcome
     messages_unhandled: int = 0          # well-formed, nothing to do (PING, GCS heartbeats, ...)
     handler_errors: int = 0              # a handler raised: message dropped
     telemetry_non_finite: int = 0        # steps whose telemetry was not finite: streams skipped
     failsafes: int = 0
+
+    def messages_accounted(self) -> int:
+        """Messages the handlers disposed of, each counted exactly once by outcome.
+
+        Equals the sum of ``messages_received`` over the endpoints' link counters
+        (every message a link accepted ends in exactly one of these counters).
+        """
+        return (self.setpoints_received + self.setpoints_non_finite + self.setpoints_foreign_target
+                + self.setpoints_ignored_version + self.setpoints_unsupported + self.setpoints_foreign_source
+                + self.commands_received + self.commands_foreign_target + self.commands_foreign_source
+                + self.params_received + self.params_foreign_target + self.params_foreign_source
+                + self.timesync_received + self.messages_unhandled + self.handler_errors
+                - self.setpoints_from_commands)
