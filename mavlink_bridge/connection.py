@@ -128,6 +128,11 @@ class MavConnection:
         return parser
 
     @property
+    def parser_signing(self) -> Optional[mavlink.MAVLinkSigning]:
+        """pymavlink's receive signing state (goodsig_count, ...), None without signing."""
+        return None if self.signing is None else self.signing.receive_state
+
+    @property
     def own_sysid(self) -> int:
         return self.mav.srcSystem
 
