@@ -109,6 +109,8 @@ class CampaignConfig:
             raise ValueError(f"controllers {bad or '()'} not in {self.scenario}: {sc.controllers}")
         if self.runs < 1:
             raise ValueError("runs must be ≥ 1")
+        if sc.axis == "circle" and self.duration_s is not None and self.duration_s <= 10.0:
+            raise ValueError("circle runs must be longer than 10 s (its metrics start at 10 s)")
 
     @property
     def duration(self) -> float:
@@ -292,7 +294,7 @@ class DaskBackend:
 
         with Client(self.address, set_as_default=False) as client:
             futures = client.map(fn, chunks, pure=False)
-            for fut in dask_completed(futures):
+            for fut in dask_completed(futures, loop=client.loop):
                 yield fut.result()
 
     def describe(self) -> str:
@@ -373,11 +375,15 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float]:
     """Wilson score interval of a binomial proportion k/n (default 95 %)."""
     if n <= 0:
         return (0.0, 1.0)
+    if not 0 <= k <= n:
+        raise ValueError("need 0 ≤ k ≤ n")
     p = k / n
     denom = 1.0 + z * z / n
     centre = (p + z * z / (2 * n)) / denom
     half = z * math.sqrt(p * (1.0 - p) / n + z * z / (4 * n * n)) / denom
-    return (max(0.0, centre - half), min(1.0, centre + half))
+    lo = 0.0 if k == 0 else max(0.0, centre - half)
+    hi = 1.0 if k == n else min(1.0, centre + half)
+    return (lo, hi)
 
 
 def quantiles(x: np.ndarray) -> dict[str, float] | None:
