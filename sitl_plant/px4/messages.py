@@ -14,6 +14,8 @@ PWM_DISARMED_US = 900
 PWM_MIN_US = 1000
 PWM_MAX_US = 2000
 HIGHRES_FIELDS_ACCEL_GYRO = 0x3F
+#: MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET (bit 10): newer pymavlink names it RESERVED3.
+CAP_SET_ACTUATOR_TARGET = getattr(M, "MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET", 1024)
 
 
 def time_boot_ms(t_s: float) -> int:
@@ -95,7 +97,7 @@ def autopilot_version(mav: M.MAVLink, version: tuple[int, int, int], legacy_actu
             | M.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
     if legacy_actuator:
-        caps |= M.MAV_PROTOCOL_CAPABILITY_SET_ACTUATOR_TARGET
+        caps |= CAP_SET_ACTUATOR_TARGET
     major, minor, patch = version
     sw = (major << 24) | (minor << 16) | (patch << 8) | M.FIRMWARE_VERSION_TYPE_OFFICIAL
     return mav.autopilot_version_encode(caps, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid)

@@ -48,6 +48,7 @@ SETTABLE_MAIN_MODES = frozenset({Px4MainMode.MANUAL, Px4MainMode.ALTCTL, Px4Main
 SETTABLE_AUTO_SUBS = frozenset({Px4AutoSubMode.TAKEOFF, Px4AutoSubMode.LOITER, Px4AutoSubMode.MISSION,
                                 Px4AutoSubMode.RTL, Px4AutoSubMode.LAND})
 ARM_FORCE_MAGIC = 21196
+INT32_MAX = 2**31 - 1   # MESSAGE_INTERVAL.interval_us is an int32 (a huge requested interval is clamped)
 PARAM_MESSAGE_IDS = frozenset({M.MAVLINK_MSG_ID_PARAM_REQUEST_LIST, M.MAVLINK_MSG_ID_PARAM_REQUEST_READ,
                                M.MAVLINK_MSG_ID_PARAM_SET})
 #: Messages that command the vehicle: subject to ``Px4StandInConfig.command_sources``.
@@ -402,8 +403,8 @@ class Px4StandIn:
             if result == M.MAV_RESULT_ACCEPTED:
                 interval = ep.schedule.interval_s(msg_id)
                 self._ack(ep, msg, command, result)
-                ep.connection.send(ep.connection.mav.message_interval_encode(
-                    msg_id, -1 if math.isinf(interval) else int(round(interval * 1e6))))
+                interval_us = -1 if math.isinf(interval) else min(int(round(interval * 1e6)), INT32_MAX)
+                ep.connection.send(ep.connection.mav.message_interval_encode(msg_id, interval_us))
                 return
         elif command in (M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES):
             msg_id = (M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if command == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
