@@ -98,6 +98,42 @@ def barrier_term(
     return BarrierTerm(mag if z > 0.0 else -mag, az >= k, margin)
 
 
+#: Damping ratio of the recovery law past the continuation point (see ``recovery_damping``).
+RECOVERY_DAMPING_RATIO = 0.7
+
+
+def recovery_damping(
+    z: float,
+    k_a: float,
+    k_b: float,
+    scaled: bool = True,
+    continuation: float = DEFAULT_CONTINUATION,
+    zeta: float = RECOVERY_DAMPING_RATIO,
+) -> float:
+    """Velocity-feedback gain c(z) ≥ 0 (1/s) of the recovery law; the law adds c·ż.
+
+    The linear continuation is a stiff spring (its slope ``σ`` is the barrier's slope at
+    ρ·k, ~10³ s⁻² for k = 0.035 rad) with almost no damping from the sliding-mode terms,
+    so a state pushed past its bound rings through the opposite bound. The recovery law
+    therefore damps that spring at ratio ζ: ``c = w·2ζ√σ``, with ``w`` rising linearly
+    from 0 at |z| = ρ·k to 1 at |z| = k (so the command stays continuous in z, and the
+    barrier law inside ρ·k is untouched). 0 where there is no barrier (k = inf).
+    """
+    k = k_b if z > 0.0 else k_a
+    if k == float("inf"):
+        return 0.0
+    zl = continuation * k
+    az = abs(z)
+    if az <= zl:
+        return 0.0
+    k2 = k * k
+    s = k2 if scaled else 1.0
+    d = k2 - zl * zl
+    slope = s * (k2 + zl * zl) / (d * d)
+    w = min(1.0, (az - zl) / (k - zl))
+    return w * 2.0 * zeta * slope**0.5
+
+
 def blf_value(z: float, k_a: float, k_b: float) -> float:
     """V1(z), the BLF itself (dimensionless); ``inf`` at and past the bound."""
     import math

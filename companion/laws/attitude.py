@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from companion.barrier import ErrorBounds, barrier_term
+from companion.barrier import ErrorBounds, barrier_term, recovery_damping
 from companion.channel import ChannelCommand, ChannelState, Reference
 from companion.mathutil import odd_pow, sign
 from companion.rbf import RBFNetwork, RBFParams
@@ -125,6 +125,8 @@ class NTSMBC:
         k_a, k_b = self.bounds.at(ref.y)
         b = barrier_term(z1, k_a, k_b, self.scaled_barrier)
         spring = b.value if self.barrier else z1
+        if self.barrier:  # recovery law past the continuation point: damp the stiff spring
+            spring += recovery_damping(z1, k_a, k_b, self.scaled_barrier) * z1_dot
         eta_hat = self.rbf.output(z1, z1_dot) if self.rbf is not None else 0.0
         v = (
             -state.f0
