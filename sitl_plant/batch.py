@@ -4,7 +4,8 @@ Every state is one array over runs (shape ``(N,)``; RBF weights ``(neurons, N)``
 are the batched twins of ``companion.laws`` with the same math, operation for operation:
 
 - roll/pitch (``pid``, ``ntsmc``, ``blc``, ``ntsmbc``, ``ntsmbc_rbf``): backstepping errors,
-  barrier term with its C¹ linear continuation past 0.98·k (``companion.barrier``), RBF output
+  barrier term with its C¹ linear continuation past 0.98·k and (NTSMBC) the recovery
+  damping of that continuation (``companion.barrier``), RBF output
   and projected adaptive law (``companion.rbf``), conditional integration under the torque
   limit;
 - yaw (``pid``, ``ismc``, ``ismbc``, ``aismbc``, ``aismbc_rbf``): outer PI with anti-windup on
@@ -37,7 +38,7 @@ from typing import Callable, Protocol
 import numpy as np
 import numpy.typing as npt
 
-from companion.barrier import DEFAULT_CONTINUATION, ErrorBounds
+from companion.barrier import DEFAULT_CONTINUATION, RECOVERY_DAMPING_RATIO, ErrorBounds
 from companion.channel import ChannelLaw, Reference
 from companion.laws.attitude import BLC, NTSMBC, PID
 from companion.laws.yaw import AISMBC, YawPID
@@ -145,6 +146,34 @@ def barrier_terms(
             value = np.where(infinite, z, value)
             breached = breached & ~infinite
     return value, breached, margin
+
+
+def recovery_damping(
+    z: FloatArray,
+    k_a: float,
+    k_b: float,
+    scaled: bool = True,
+    continuation: float = DEFAULT_CONTINUATION,
+    zeta: float = RECOVERY_DAMPING_RATIO,
+) -> FloatArray:
+    """``companion.barrier.recovery_damping`` over runs: velocity gain c(z) ≥ 0, 1/s.
+
+    c = w·2ζ√σ past ρ·k (σ the continuation's slope, w rising 0 → 1 from ρ·k to k), else 0.
+    """
+    k: FloatArray | float = k_b if k_a == k_b else np.where(z > 0.0, k_b, k_a)
+    az = np.abs(z)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        zl = continuation * k
+        k2 = k * k
+        s = k2 if scaled else 1.0
+        d = k2 - zl * zl
+        slope = s * (k2 + zl * zl) / (d * d)
+        w = np.minimum(1.0, (az - zl) / (k - zl))
+        c = w * 2.0 * zeta * slope**0.5
+        active = az > zl
+        if math.isinf(k_a) or math.isinf(k_b):
+            active = active & ~np.isinf(k)
+    return np.where(active, c, 0.0)
 
 
 def barrier_flags(z: FloatArray, k_a: float, k_b: float) -> tuple[BoolArray, FloatArray]:
@@ -260,6 +289,8 @@ class NTSMBCBatch:
         k_a, k_b = law.bounds.at(ref.y)
         if law.barrier:
             spring, breached, margin = barrier_terms(z1, k_a, k_b, law.scaled_barrier)
+            # recovery law past the continuation point (as the scalar NTSMBC)
+            spring = spring + recovery_damping(z1, k_a, k_b, law.scaled_barrier) * z1_dot
         else:
             spring = z1
             breached, margin = barrier_flags(z1, k_a, k_b)

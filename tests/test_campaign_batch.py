@@ -10,6 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from companion.barrier import barrier_term
+from companion.barrier import recovery_damping as scalar_recovery_damping
 from companion.model import RobotParams
 from companion.registry import make_attitude_law, make_yaw_law
 from sitl_plant import sim
@@ -20,6 +21,7 @@ from sitl_plant.batch import (
     PlantBatch,
     PythonRandomNoise,
     barrier_terms,
+    recovery_damping,
     batch_law,
     simulate_batch,
 )
@@ -171,6 +173,9 @@ def test_barrier_terms_equal_the_scalar_barrier(z, k_a, k_b, scaled):
         assert value[j] == pytest.approx(b.value, rel=1e-12, abs=1e-15)
         assert bool(breached[j]) is b.breached
         assert margin[j] == b.margin
+    c = recovery_damping(np.array([z, -z]), k_a, k_b, scaled)
+    for j, zz in enumerate((z, -z)):
+        assert c[j] == pytest.approx(scalar_recovery_damping(zz, k_a, k_b, scaled), rel=1e-12, abs=0)
 
 
 def test_generator_noise_is_per_run_and_independent_of_the_batch_it_is_in():
