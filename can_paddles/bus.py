@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import ipaddress
 import logging
+import socket
 import threading
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -97,10 +98,26 @@ class BusConfig:
 
 
 def open_bus(config: BusConfig | str) -> can.BusABC:
-    """Open a python-can bus from a :class:`BusConfig` or a bus string."""
+    """Open a python-can bus from a :class:`BusConfig` or a bus string.
+
+    A ``remote`` bus gets TCP_NODELAY on its websocket: CAN frames are tiny, and with
+    Nagle's algorithm (plus the peer's delayed ACK) the second frame of a cycle waits
+    ~40 ms for the first one's ACK.
+    """
     if isinstance(config, str):
         config = BusConfig.parse(config)
-    return can.Bus(**config.bus_kwargs())
+    bus = can.Bus(**config.bus_kwargs())
+    if config.interface == "remote":
+        _no_delay(getattr(bus, "socket", None))
+    return bus
+
+
+def _no_delay(sock: Any) -> None:
+    """Disable Nagle's algorithm on a TCP socket (no-op for anything else)."""
+    try:
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    except (AttributeError, OSError):
+        pass
 
 
 def close_bus(bus: can.BusABC) -> None:
@@ -208,8 +225,14 @@ class RemoteCanServer:
             return self
         from can_remote.server import RemoteServer  # imported lazily: optional at import time
 
+        class _NoDelayServer(RemoteServer):
+            def get_request(self):  # accepted websocket connections: no Nagle (see open_bus)
+                sock, addr = super().get_request()
+                _no_delay(sock)
+                return sock, addr
+
         config = {"interface": self.interface, "channel": self.channel, **self.bus_kwargs}
-        self._server = RemoteServer(self.host, self.requested_port, **config)
+        self._server = _NoDelayServer(self.host, self.requested_port, **config)
         self._thread = threading.Thread(
             target=self._server.serve_forever,
             kwargs={"poll_interval": 0.05},

@@ -369,12 +369,29 @@ class EmulatedDrivePair:
 
     # --- time -----------------------------------------------------------------------
 
-    def step(self, t_s: float) -> None:
-        """Drain pending frames, advance both drives to ``t_s`` (s), send what is due."""
+    def step(self, t_s: float, wait_s: float = 0.0) -> None:
+        """Drain pending frames, advance both drives to ``t_s`` (s), send what is due.
+
+        ``wait_s`` > 0 first blocks (wall clock, at most that long) for one frame when none
+        is pending: a lockstep simulator waiting for the companion's wheel commands then
+        sleeps on the bus instead of polling it.
+        """
         with self._lock:
+            if wait_s > 0.0:
+                self._wait_one(t_s, wait_s)
             self._drain(t_s)
             for drive in self.drives.values():
                 self._send(drive.node_id, drive.advance(t_s))
+
+    def _wait_one(self, t_s: float, wait_s: float) -> None:
+        try:
+            msg = self.bus.recv(timeout=wait_s)
+        except Exception:  # I/O edge: a broken bus must not kill the plant
+            self.counters.rx_errors += 1
+            logger.exception("CAN receive failed")
+            return
+        if msg is not None:
+            self._handle_frame(msg, t_s)
 
     def _drain(self, t_s: float) -> None:
         while True:
@@ -386,17 +403,20 @@ class EmulatedDrivePair:
                 return
             if msg is None:
                 return
-            self.counters.rx += 1
-            decoded = self.codec.decode(msg)
-            if isinstance(decoded, Rejection):
-                self.counters.rejected[decoded.reason.value] += 1
-                logger.debug("rejected frame: %s", decoded.detail)
-                continue
-            drive = self.drives.get(decoded.node_id)
-            if drive is None:
-                self.counters.ignored += 1
-                continue
-            self._send(drive.node_id, drive.handle(decoded.payload, t_s))
+            self._handle_frame(msg, t_s)
+
+    def _handle_frame(self, msg: can.Message, t_s: float) -> None:
+        self.counters.rx += 1
+        decoded = self.codec.decode(msg)
+        if isinstance(decoded, Rejection):
+            self.counters.rejected[decoded.reason.value] += 1
+            logger.debug("rejected frame: %s", decoded.detail)
+            return
+        drive = self.drives.get(decoded.node_id)
+        if drive is None:
+            self.counters.ignored += 1
+            return
+        self._send(drive.node_id, drive.handle(decoded.payload, t_s))
 
     def _send(self, node_id: int, payloads: list[Payload]) -> None:
         for payload in payloads:

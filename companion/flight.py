@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Mapping
 
 from companion.allocation import Allocation, Wrench, allocate
 from companion.barrier import ErrorBounds
@@ -102,6 +103,8 @@ class FlightConfig:
     torque_limit_nm: tuple[float, float, float] = (1.5, 1.5, 0.8)
     ref_filter_rad_s: float = 8.0
     wheel_common_rad_s: float = 0.0
+    gains: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    """Per-axis gain overrides: {"roll": {"k1": 1.0}, "pitch": {...}, "yaw": {...}}."""
 
     @classmethod
     def for_circle(cls, controller_id: str, **kw) -> "FlightConfig":
@@ -127,9 +130,10 @@ class FlightController:
         c, m = self.config, self.model
         self.position = PositionLoop(model=m)
         tl = c.torque_limit_nm
-        self.roll_law = make_attitude_law(c.roll_law, m.m11, c.roll_bounds, tl[0])
-        self.pitch_law = make_attitude_law(c.pitch_law, m.m22, c.pitch_bounds, tl[1])
-        self.yaw_law = make_yaw_law(c.yaw_law, m.m33, tl[2])
+        g = c.gains
+        self.roll_law = make_attitude_law(c.roll_law, m.m11, c.roll_bounds, tl[0], gains=g.get("roll"))
+        self.pitch_law = make_attitude_law(c.pitch_law, m.m22, c.pitch_bounds, tl[1], gains=g.get("pitch"))
+        self.yaw_law = make_yaw_law(c.yaw_law, m.m33, tl[2], gains=g.get("yaw"))
         self._roll_filter = ReferenceFilter(c.ref_filter_rad_s)
         self._pitch_filter = ReferenceFilter(c.ref_filter_rad_s)
 

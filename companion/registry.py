@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+from typing import Mapping
+
 from companion.barrier import ErrorBounds
 from companion.channel import ChannelLaw
-from companion.laws.attitude import BLC, NTSMBC, PID, ATTITUDE_RBF
-from companion.laws.yaw import AISMBC, ISMC_PARAMS, YAW_RBF, YawParams, YawPID
+from companion.laws.attitude import ATTITUDE_RBF, BLC, NTSMBC, PID, BLCParams, NTSMParams, PIDParams
+from companion.laws.yaw import AISMBC, ISMC_PARAMS, YAW_RBF, YawParams, YawPID, YawPIDParams
 from companion.rbf import RBFNetwork, RBFParams
 
 #: Roll and pitch controllers the paper compares.
@@ -21,20 +24,33 @@ CIRCLE_IDS: dict[str, tuple[str, str]] = {
 }
 
 
+def _with_gains(default, gains: Mapping[str, float] | None):
+    """``default`` parameter dataclass with the named fields replaced (unknown names: error)."""
+    if not gains:
+        return default
+    known = {f.name for f in dataclasses.fields(default)}
+    unknown = set(gains) - known
+    if unknown:
+        raise ValueError(f"unknown gains {sorted(unknown)} for {type(default).__name__}; known: {sorted(known)}")
+    return dataclasses.replace(default, **{k: float(v) for k, v in gains.items()})
+
+
 def make_attitude_law(
     controller_id: str,
     inertia_kgm2: float,
     bounds: ErrorBounds,
     torque_limit_nm: float = float("inf"),
     rbf: RBFParams = ATTITUDE_RBF,
+    gains: Mapping[str, float] | None = None,
 ) -> ChannelLaw:
-    """A roll or pitch law by id (``ATTITUDE_IDS``), gains of Tables 1–2."""
+    """A roll or pitch law by id (``ATTITUDE_IDS``), gains of Tables 1–2 (``gains`` overrides)."""
     if controller_id == "pid":
-        return PID(inertia_kgm2=inertia_kgm2, bounds=bounds, torque_limit_nm=torque_limit_nm)
+        return PID(_with_gains(PIDParams(), gains), inertia_kgm2, torque_limit_nm, bounds)
     if controller_id == "blc":
-        return BLC(inertia_kgm2=inertia_kgm2, bounds=bounds, torque_limit_nm=torque_limit_nm)
+        return BLC(_with_gains(BLCParams(), gains), inertia_kgm2, bounds, torque_limit_nm=torque_limit_nm)
     if controller_id in ("ntsmc", "ntsmbc", "ntsmbc_rbf"):
         return NTSMBC(
+            params=_with_gains(NTSMParams(), gains),
             inertia_kgm2=inertia_kgm2,
             bounds=bounds,
             barrier=controller_id != "ntsmc",
@@ -50,10 +66,13 @@ def make_yaw_law(
     torque_limit_nm: float = float("inf"),
     params: YawParams | None = None,
     rbf: RBFParams = YAW_RBF,
+    gains: Mapping[str, float] | None = None,
 ) -> ChannelLaw:
-    """A yaw law by id (``YAW_IDS``), gains of Table 3."""
+    """A yaw law by id (``YAW_IDS``), gains of Table 3 (``gains`` overrides)."""
     if controller_id == "pid":
-        return YawPID(inertia_kgm2=inertia_kgm2, torque_limit_nm=torque_limit_nm)
+        return YawPID(_with_gains(YawPIDParams(), gains), inertia_kgm2, torque_limit_nm)
+    if gains:
+        params = _with_gains(params or (ISMC_PARAMS if controller_id in ("ismc", "ismbc") else YawParams()), gains)
     if controller_id == "ismc":
         return AISMBC(
             params=params or ISMC_PARAMS,

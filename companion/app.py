@@ -1,0 +1,517 @@
+"""The companion process: MAVLink to the autopilot, CAN to the paddle drives, the control loop.
+
+States (each transition is logged): CONNECT → WAIT_AUTOPILOT → CONFIGURE_STREAMS →
+CHECK_DRIVES → STREAMING (idle setpoints, the proof of life PX4 needs before OFFBOARD) →
+[ARMING, with ``run.arm``] → MISSION (once the autopilot is armed and in OFFBOARD) →
+HOLD → STOPPED. LINK_LOST is entered from STREAMING/MISSION when attitude goes stale.
+
+The control loop runs once per received ATTITUDE, with the autopilot's time_boot_ms as its
+clock (so a lockstep simulation is deterministic). Each cycle: validate the inputs, run the
+``FlightController``, send the rotor setpoint over MAVLink and the wheel speeds over CAN,
+write a log row. A cycle whose compute time exceeds the control period is a deadline miss;
+ATTITUDE messages that queued up behind a late cycle are skipped (counted) so the loop
+always acts on the newest state.
+
+Safety rules:
+- attitude older than ``control.attitude_timeout_s`` (wall clock): wheels commanded to 0,
+  rotor setpoints stop (the autopilot's offboard failsafe takes over), state LINK_LOST;
+- after a link loss, or when the autopilot leaves OFFBOARD during the mission, the mission
+  resumes only on an explicit re-entry: the operator switches OFFBOARD again (seen as a
+  transition), or, with ``run.arm``, the companion itself re-arms and re-enters;
+- a drive lost or in error: both wheels commanded to 0, rotors keep holding attitude,
+  reported in the log and the console; ``clear_drive_errors()`` clears and re-arms.
+"""
+
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from can_paddles.bus import BusConfig, close_bus, open_bus
+from can_paddles.driver import PaddleDriver, PaddleDriverConfig
+from companion.allocation import PAPER_TO_PX4_MOTOR
+from companion.barrier import ErrorBounds
+from companion.config import ConfigError, MissionSpec
+from companion.flight import FlightConfig, FlightController, FlightOutput, VehicleState
+from companion.flightlog import FlightLog
+from companion.inputs import AttitudeSample, PositionSample, TelemetryGuard
+from companion.missions import Mission, build_mission
+from companion.model import RobotParams
+from companion.position import PositionReference
+from mavlink_bridge.companion import Companion, CompanionConfig
+from mavlink_bridge.profiles import RateSetpoint, RotorSetpoint, SetpointProfile
+from mavlink_bridge.px4_modes import OFFBOARD
+
+log = logging.getLogger("cdr.companion")
+
+ATTITUDE_ID = mavlink.MAVLINK_MSG_ID_ATTITUDE
+POSITION_ID = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+
+
+class State(enum.Enum):
+    CONNECT = "connect"
+    WAIT_AUTOPILOT = "wait-autopilot"
+    CONFIGURE_STREAMS = "configure-streams"
+    CHECK_DRIVES = "check-drives"
+    STREAMING = "streaming"
+    ARMING = "arming"
+    MISSION = "mission"
+    LINK_LOST = "link-lost"
+    HOLD = "hold"
+    STOPPED = "stopped"
+
+
+@dataclass
+class LoopStats:
+    """Counters of the control loop."""
+
+    cycles: int = 0
+    mission_cycles: int = 0
+    deadline_misses: int = 0
+    skipped_attitude: int = 0
+    stale_events: int = 0
+    drive_faults: int = 0
+    setpoints_not_sent: int = 0
+    max_compute_us: float = 0.0
+    transitions: list[tuple[float, str, str]] = field(default_factory=list)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k != "transitions"}
+
+
+def _vehicle_state(att: AttitudeSample, pos: PositionSample | None) -> VehicleState:
+    if pos is None:
+        return VehicleState(att.roll_rad, att.pitch_rad, att.yaw_rad, att.p_rad_s, att.q_rad_s, att.r_rad_s)
+    return VehicleState(att.roll_rad, att.pitch_rad, att.yaw_rad, att.p_rad_s, att.q_rad_s,
+                        att.r_rad_s, pos.x_m, pos.y_m, pos.vx_m_s, pos.vy_m_s)  # fmt: skip
+
+
+def rotor_setpoint(out: FlightOutput, model: RobotParams) -> RotorSetpoint:
+    """Rotor speeds (paper order, rad/s) → normalised [0, 1] commands in PX4's motor order.
+
+    Normalised command = ω / ω_max (an ESC linear in speed; see docs/sitl.md).
+    """
+    norm = [0.0] * 4
+    for i, w in enumerate(out.allocation.speeds.rotors_rad_s):
+        norm[PAPER_TO_PX4_MOTOR[i]] = min(max(w / model.rotor_speed_max_rad_s, 0.0), 1.0)
+    return RotorSetpoint(tuple(norm))  # type: ignore[arg-type]
+
+
+def rate_setpoint(out: FlightOutput, s: VehicleState, model: RobotParams) -> RateSetpoint:
+    """The barrier laws' virtual rate commands (Euler rates) as FRD body rates + thrust."""
+    dphi, dth, dpsi = out.roll.rate_ref, out.pitch.rate_ref, out.yaw.rate_ref
+    sp, cp = math.sin(s.roll_rad), math.cos(s.roll_rad)
+    st, ct = math.sin(s.pitch_rad), math.cos(s.pitch_rad)
+    t_max = 4.0 * model.thrust_coeff_n_s2 * model.rotor_speed_max_rad_s**2
+    return RateSetpoint(
+        dphi - dpsi * st, dth * cp + dpsi * sp * ct, -dth * sp + dpsi * cp * ct,
+        min(max(out.wrench.thrust_n / t_max, 0.0), 1.0),
+    )  # fmt: skip
+
+
+IDLE_ROTORS = RotorSetpoint((0.0, 0.0, 0.0, 0.0))
+IDLE_RATES = RateSetpoint(0.0, 0.0, 0.0, 0.0)
+
+
+def flight_config(cfg: dict[str, Any]) -> FlightConfig:
+    """The control section of the configuration as a ``FlightConfig``."""
+    c, lim = cfg["control"], cfg["limits"]
+    roll = tuple(math.radians(x) for x in lim["roll_deg"])
+    pitch = tuple(math.radians(x) for x in lim["pitch_deg"])
+    try:
+        return FlightConfig(
+            roll_law=c["roll"], pitch_law=c["pitch"], yaw_law=c["yaw"],
+            roll_bounds=ErrorBounds(state_min=roll[0], state_max=roll[1]),
+            pitch_bounds=ErrorBounds(state_min=pitch[0], state_max=pitch[1]),
+            torque_limit_nm=tuple(float(x) for x in c["torque_limit_nm"]),  # type: ignore[arg-type]
+            ref_filter_rad_s=float(c["ref_filter_rad_s"]),
+            gains=dict(c.get("gains", {})),
+        )  # fmt: skip
+    except (TypeError, ValueError, KeyError) as e:
+        raise ConfigError(f"control: {e}") from e
+
+
+def robot_model(cfg: dict[str, Any]) -> RobotParams:
+    """The nominal model: RobotParams with the ``model`` section's overrides."""
+    import dataclasses
+
+    known = {f.name for f in dataclasses.fields(RobotParams)}
+    unknown = set(cfg["model"]) - known
+    if unknown:
+        raise ConfigError(f"model: unknown parameters {sorted(unknown)}")
+    return RobotParams(**{k: float(v) for k, v in cfg["model"].items()})
+
+
+class CompanionApp:
+    """The whole companion process around a ``FlightController``.
+
+    ``clock`` is the wall clock used for timeouts and deadlines (time.monotonic).
+    ``companion``/``driver`` may be injected (tests); otherwise they are opened from ``cfg``.
+    """
+
+    def __init__(
+        self,
+        cfg: dict[str, Any],
+        companion: Companion | None = None,
+        driver: PaddleDriver | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.cfg = cfg
+        self.clock = clock
+        self.model = robot_model(cfg)
+        self.flight_config = flight_config(cfg)
+        self.mission_spec = MissionSpec.from_config(cfg)
+        m, c = cfg["mavlink"], cfg["control"]
+        self.rate_hz = float(c["rate_hz"])
+        self.period_s = 1.0 / self.rate_hz
+        self.attitude_timeout_s = float(c["attitude_timeout_s"])
+        try:
+            self.profile = SetpointProfile(m["profile"])
+        except ValueError as e:
+            raise ConfigError(f"mavlink.profile: {e}") from e
+        self.companion_config = CompanionConfig(
+            link=m["link"], own_sysid=int(m["own_sysid"]), autopilot_sysid=int(m["autopilot_sysid"]),
+            autopilot_compid=int(m["autopilot_compid"]), profile=self.profile,
+            control_rate_hz=self.rate_hz, local_position_rate_hz=float(m["position_rate_hz"]),
+        )  # fmt: skip
+        self.companion = companion
+        self.driver = driver
+        self._bus = None
+        self.guard = TelemetryGuard()
+        self.stats = LoopStats()
+        self.state = State.CONNECT
+        self.controller = FlightController(self.flight_config, self.model)
+        self.mission: Mission | None = None
+        self._mission_t0: float | None = None
+        self._position: PositionSample | None = None
+        self._last_att: AttitudeSample | None = None
+        self._last_att_wall: float | None = None
+        self._await_reentry = False
+        self._seen_not_offboard = False
+        self._stop = False
+        self._exit_code = 0
+        self._drive_fault_reported = False
+        self._streaming_cycles = 0
+        self._arm_attempted = False
+        self.log_path = cfg["run"]["log"]
+        self.flight_log: FlightLog | None = None
+
+    # --- lifecycle --------------------------------------------------------------------------
+    def request_stop(self) -> None:
+        """Ask the loop to stop at the next iteration (signal handlers call this)."""
+        self._stop = True
+
+    def _transition(self, new: State, why: str = "") -> None:
+        if new is self.state:
+            return
+        t = self._last_att.time_s if self._last_att else 0.0
+        self.stats.transitions.append((t, self.state.value, new.value))
+        log.info("state %s -> %s%s", self.state.value, new.value, f" ({why})" if why else "")
+        self.state = new
+
+    def open(self) -> None:
+        """Open the links (MAVLink and CAN) unless injected."""
+        if self.companion is None:
+            self.companion = Companion(self.companion_config)
+        bus_text = str(self.cfg["can"]["bus"])
+        if self.driver is None and bus_text != "none":
+            c = self.cfg["can"]
+            self._bus = open_bus(BusConfig.parse(bus_text))
+            self.driver = PaddleDriver(
+                self._bus,
+                PaddleDriverConfig(
+                    left_node_id=int(c["left_node"]), right_node_id=int(c["right_node"]),
+                    gear_ratio=float(c["gear_ratio"]),
+                    max_wheel_speed_rad_s=self.model.wheel_speed_max_rad_s,
+                    lost_timeout_s=float(c["lost_timeout_s"]),
+                ),
+            )  # fmt: skip
+        if self.log_path:
+            self.flight_log = FlightLog(self.log_path)
+
+    def close(self) -> None:
+        """Stop the wheels, close the log and the links. Safe to call twice."""
+        if self.driver is not None:
+            try:
+                self.driver.set_wheel_speeds(0.0, 0.0)
+                self.driver.stop()
+            except Exception:  # noqa: BLE001 - closing must finish
+                log.exception("stopping the drives failed")
+        if self.flight_log is not None:
+            self.flight_log.close()
+        if self._bus is not None:
+            close_bus(self._bus)
+            self._bus = None
+        if self.companion is not None:
+            self.companion.connection.close()
+
+    # --- set-up states ----------------------------------------------------------------------
+    def setup(self) -> bool:
+        """CONNECT … CHECK_DRIVES → STREAMING. False (and STOPPED) when set-up fails."""
+        assert self.companion is not None
+        run = self.cfg["run"]
+        self._transition(State.WAIT_AUTOPILOT, self.companion_config.link)
+        if self.companion.budget is not None and not self.companion.budget.fits:
+            log.warning("link budget: %s", self.companion.budget.summary())
+        if not self.companion.wait_heartbeat(float(run["connect_timeout_s"])):
+            log.error("no heartbeat from autopilot %d/%d", self.companion_config.autopilot_sysid,
+                      self.companion_config.autopilot_compid)  # fmt: skip
+            return self._fail()
+        self._transition(State.CONFIGURE_STREAMS)
+        for req in self.companion.request_streams():
+            (log.info if req.ok else log.warning)("stream %d at %.0f Hz: result %s", req.msg_id,
+                                                  req.rate_hz, req.result)  # fmt: skip
+            if not req.ok:
+                return self._fail()
+        self._transition(State.CHECK_DRIVES)
+        if self.driver is not None:
+            self.driver.arm()
+            deadline = self.clock() + 3.0
+            while self.clock() < deadline and not self.driver.ready():
+                self.driver.poll()
+                self.companion.service()
+                time.sleep(0.005)
+            if not self.driver.ready():
+                log.error("paddle drives not ready: lost %s", [s.value for s in self.driver.lost_sides()])
+                if self.cfg["can"]["require_drives"]:
+                    return self._fail()
+        self._transition(State.STREAMING, "sending idle setpoints")
+        return True
+
+    def _fail(self) -> bool:
+        self._exit_code = 2
+        self._transition(State.STOPPED, "set-up failed")
+        return False
+
+    # --- the loop ---------------------------------------------------------------------------
+    def run(self) -> int:
+        """Open, set up, loop until the mission ends or a stop is requested. Exit code."""
+        try:
+            self.open()
+            if not self.setup():
+                return self._exit_code
+            return self.loop()
+        finally:
+            self.close()
+
+    def loop(self) -> int:
+        assert self.companion is not None
+        conn = self.companion.connection
+        wait_s = min(self.period_s / 2.0, 0.005)
+        while not self._stop and self.state is not State.STOPPED:
+            conn.wait_readable(wait_s)
+            msgs = self.companion.service()
+            t_rx = self.clock()
+            att = None
+            for msg in msgs:
+                mid = msg.get_msgId()
+                if mid == ATTITUDE_ID:
+                    sample = self.guard.attitude(msg)
+                    if sample is not None:
+                        if att is not None:
+                            self.stats.skipped_attitude += 1
+                        att = sample
+                elif mid == POSITION_ID:
+                    pos = self.guard.local_position(msg)
+                    if pos is not None:
+                        self._position = pos
+            if self.driver is not None:
+                self.driver.poll()
+            if att is not None:
+                self._last_att_wall = t_rx
+                self._cycle(att, t_rx)
+            else:
+                self._check_stale(self.clock())
+        if self._stop:
+            self._transition(State.STOPPED, "stop requested")
+        return self._exit_code
+
+    def _check_stale(self, now: float) -> None:
+        if self._last_att_wall is None or self.state not in (State.STREAMING, State.MISSION):
+            return
+        if now - self._last_att_wall > self.attitude_timeout_s:
+            self.stats.stale_events += 1
+            if self.driver is not None:
+                self.driver.set_wheel_speeds(0.0, 0.0)
+            self._await_reentry = True
+            self._seen_not_offboard = False
+            self._transition(State.LINK_LOST, f"no attitude for {now - self._last_att_wall:.3f} s")
+
+    def _offboard_armed(self) -> bool:
+        st = self.companion.state if self.companion else None
+        return st is not None and st.armed and st.mode == OFFBOARD
+
+    def _drives_ok(self) -> bool:
+        d = self.driver
+        if d is None:
+            return True
+        ok = d.ready() and not d.lost_sides()
+        if not ok and not self._drive_fault_reported:
+            self.stats.drive_faults += 1
+            self._drive_fault_reported = True
+            log.error("paddle drive fault: lost %s, errors %s", [s.value for s in d.lost_sides()],
+                      {s: d.status(s).errors for s in ("left", "right")})  # fmt: skip
+        elif ok and self._drive_fault_reported:
+            self._drive_fault_reported = False
+            log.info("paddle drives ok again")
+        return ok
+
+    def clear_drive_errors(self) -> None:
+        """Operator request: clear the drives' errors (the driver re-arms them)."""
+        if self.driver is not None:
+            self.driver.clear_errors()
+
+    def _cycle(self, att: AttitudeSample, t_rx: float) -> None:
+        prev = self._last_att
+        self._last_att = att
+        dt = self.period_s if prev is None else att.time_s - prev.time_s
+        if not (0.25 * self.period_s <= dt <= 4.0 * self.period_s):
+            dt = self.period_s  # first cycle, a gap or a duplicated stamp: nominal step
+        self.stats.cycles += 1
+        offboard = self._offboard_armed()
+        if not offboard:
+            self._seen_not_offboard = True
+        if self.state is State.LINK_LOST:
+            self._transition(State.STREAMING, "attitude back; waiting for an explicit re-entry")
+            self._streaming_cycles = 0
+            self._arm_attempted = False  # with run.arm the companion re-enters by itself
+        if self.state is State.STREAMING:
+            self._streaming_cycles += 1
+            if (self.cfg["run"]["arm"] and not offboard and not self._arm_attempted
+                    and self._streaming_cycles >= self.rate_hz * 0.5):  # PX4 wants a stream first
+                self._arm_attempted = True
+                self._enter_offboard()
+                offboard = self._offboard_armed()
+        if self.state is State.STREAMING and offboard and (not self._await_reentry or self._seen_not_offboard):
+            self._start_mission(att)
+        if self.state is State.MISSION and not offboard:
+            self._await_reentry = True
+            self._seen_not_offboard = True
+            self._transition(State.STREAMING, "autopilot left OFFBOARD")
+            if self.driver is not None:
+                self.driver.set_wheel_speeds(0.0, 0.0)
+        vs = _vehicle_state(att, self._position)
+        if self.state is State.MISSION:
+            self._mission_cycle(att, vs, dt, t_rx)
+        else:
+            self._send_idle()
+            self._log(att, vs, None, None, t_rx)
+
+    def _start_mission(self, att: AttitudeSample) -> None:
+        vs = _vehicle_state(att, self._position)
+        if self.mission is None:
+            self.mission = build_mission(self.mission_spec, vs)
+            self._mission_t0 = att.time_s
+        self.controller.reset()
+        self._await_reentry = False
+        self._transition(State.MISSION, f"{self.mission.name} for {self.mission.duration_s:g} s")
+
+    def _enter_offboard(self) -> None:
+        """``run.arm``: arm and switch to OFFBOARD ourselves (setpoints are already streaming)."""
+        assert self.companion is not None
+        prev = self.state
+        self._transition(State.ARMING)
+        for _ in range(3):
+            self._send_idle()
+            self.companion.service()
+        ok = self.companion.arm().ok and self.companion.set_offboard().ok
+        if not ok:
+            log.error("arming / OFFBOARD refused")
+        self._transition(prev if prev is not State.ARMING else State.STREAMING)
+
+    def _send_idle(self) -> None:
+        """Idle rotor setpoint (the stream PX4 needs before OFFBOARD) and wheels at rest."""
+        assert self.companion is not None
+        self.companion.send_setpoint(IDLE_RATES if self.profile is SetpointProfile.RATES else IDLE_ROTORS)
+        if self.driver is not None:
+            self.driver.set_wheel_speeds(0.0, 0.0)
+
+    def _mission_cycle(self, att: AttitudeSample, vs: VehicleState, dt: float, t_rx: float) -> None:
+        assert self.mission is not None and self._mission_t0 is not None and self.companion is not None
+        t = att.time_s - self._mission_t0
+        target = self.mission.target(t)
+        out = self.controller.step(vs, target, dt)
+        self.stats.mission_cycles += 1
+        if self.profile is SetpointProfile.RATES:
+            sent = self.companion.send_setpoint(rate_setpoint(out, vs, self.model))
+        else:
+            sent = self.companion.send_setpoint(rotor_setpoint(out, self.model))
+        if not sent:
+            self.stats.setpoints_not_sent += 1
+        if self.driver is not None:
+            wl, wr = out.allocation.speeds.wheels_rad_s
+            if not self._drives_ok():
+                wl = wr = 0.0  # one wheel alone would yaw the robot: stop both
+            self.driver.set_wheel_speeds(wl, wr)
+        self._log(att, vs, out, target, t_rx, t)
+        if self.mission.done(t):
+            self._finish()
+
+    def _finish(self) -> None:
+        assert self.companion is not None
+        self._transition(State.HOLD, "mission complete")
+        if self.driver is not None:
+            self.driver.set_wheel_speeds(0.0, 0.0)
+        if self.cfg["run"]["hold_at_end"]:
+            outcome = self.companion.set_hold()
+            if not outcome.ok:
+                log.warning("HOLD not confirmed (result %s)", outcome.result)
+        self._transition(State.STOPPED, "done")
+
+    def _log(self, att, vs: VehicleState, out: FlightOutput | None, target, t_rx: float,
+             t_mission: float | None = None) -> None:  # fmt: skip
+        compute_us = (self.clock() - t_rx) * 1e6
+        miss = compute_us > self.period_s * 1e6
+        if miss:
+            self.stats.deadline_misses += 1
+        self.stats.max_compute_us = max(self.stats.max_compute_us, compute_us)
+        if self.flight_log is None:
+            return
+        row: dict[str, Any] = {
+            "t_s": t_mission if t_mission is not None else math.nan,
+            "autopilot_time_s": att.time_s, "state": self.state.value,
+            "roll": vs.roll_rad, "pitch": vs.pitch_rad, "yaw": vs.yaw_rad,
+            "p": vs.p_rad_s, "q": vs.q_rad_s, "r": vs.r_rad_s,
+            "x": vs.x_m, "y": vs.y_m, "vx": vs.vx_m_s, "vy": vs.vy_m_s,
+            "deadline_miss": miss, "compute_us": compute_us,
+        }  # fmt: skip
+        if self.driver is not None:
+            wl, wr = self.driver.measured_wheel_speeds_rad_s()
+            row["wl_meas"] = wl if wl is not None else math.nan
+            row["wr_meas"] = wr if wr is not None else math.nan
+        if out is not None:
+            sp = out.allocation.speeds
+            row.update(
+                roll_ref=out.roll_ref.y, pitch_ref=out.pitch_ref.y, yaw_ref=out.yaw_ref.y,
+                yaw_rate_ref=out.yaw.rate_ref, roll_err=out.roll.error, pitch_err=out.pitch.error,
+                yaw_err=out.yaw.tracking_error, yaw_rate_err=out.yaw.error,
+                u1_n=out.wrench.thrust_n, tau_roll_nm=out.wrench.roll_nm,
+                tau_pitch_nm=out.wrench.pitch_nm, tau_yaw_nm=out.wrench.yaw_nm,
+                w1=sp.rotors_rad_s[0], w2=sp.rotors_rad_s[1], w3=sp.rotors_rad_s[2],
+                w4=sp.rotors_rad_s[3], wl=sp.wheels_rad_s[0], wr=sp.wheels_rad_s[1],
+                eta_roll=out.roll.eta_hat, eta_pitch=out.pitch.eta_hat, eta_yaw=out.yaw.eta_hat,
+                gain_yaw=out.yaw.gain,
+                breached=out.roll.breached or out.pitch.breached or out.yaw.breached,
+                saturated=out.roll.saturated or out.pitch.saturated or out.yaw.saturated
+                or out.allocation.rotor_saturated or out.allocation.wheel_saturated,
+            )  # fmt: skip
+            if isinstance(target, PositionReference):
+                row.update(x_ref=target.x_m, y_ref=target.y_m)
+        self.flight_log.row(row)
+
+    def summary(self) -> dict[str, Any]:
+        """Counters for the end-of-run report."""
+        out: dict[str, Any] = {"state": self.state.value, **self.stats.as_dict(),
+                               "guard_rejects": dict(self.guard.counters)}  # fmt: skip
+        if self.companion is not None:
+            out["mavlink"] = self.companion.connection.counters.__dict__.copy()
+        if self.driver is not None:
+            out["can"] = self.driver.counters.as_dict()
+        out["log_rows"] = self.flight_log.rows if self.flight_log else 0
+        return out
