@@ -35,6 +35,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from can_paddles.bus import BusConfig, close_bus, open_bus
 from can_paddles.driver import PaddleDriver, PaddleDriverConfig
+from can_paddles.protocol import InputMode
 from companion.allocation import PAPER_TO_PX4_MOTOR
 from companion.barrier import ErrorBounds
 from companion.config import ConfigError, MissionSpec
@@ -148,6 +149,13 @@ def robot_model(cfg: dict[str, Any]) -> RobotParams:
     return RobotParams(**{k: float(v) for k, v in cfg["model"].items()})
 
 
+def _input_mode(name: str) -> InputMode:
+    try:
+        return {"passthrough": InputMode.PASSTHROUGH, "vel_ramp": InputMode.VEL_RAMP}[name]
+    except KeyError:
+        raise ConfigError(f"can.input_mode: {name!r}; use passthrough or vel_ramp") from None
+
+
 class CompanionApp:
     """The whole companion process around a ``FlightController``.
 
@@ -230,6 +238,7 @@ class CompanionApp:
                     gear_ratio=float(c["gear_ratio"]),
                     max_wheel_speed_rad_s=self.model.wheel_speed_max_rad_s,
                     lost_timeout_s=float(c["lost_timeout_s"]),
+                    input_mode=_input_mode(c["input_mode"]),
                 ),
             )  # fmt: skip
         if self.log_path:

@@ -81,6 +81,13 @@ class FlightOutput:
     allocation: Allocation
 
 
+#: Gains changed from Tables 1–3 for the full plant. Table 3's yaw-angle loop (k1 = 10,
+#: i1 = 2) is tuned on the lag-free SISO model; with the paddle wheels' 50 ms lag it makes
+#: the yaw rate ring (circle: r std 0.028 rad/s and the yaw torque at its limit) where
+#: k1 = 3, i1 = 0.5 gives 0.001 rad/s with the same tracking (bench/README: circle).
+FULL_PLANT_GAINS: dict[str, dict[str, float]] = {"yaw": {"k1": 3.0, "i1": 0.5}}
+
+
 @dataclass(frozen=True, slots=True)
 class FlightConfig:
     """Which laws run and with what limits.
@@ -103,7 +110,7 @@ class FlightConfig:
     torque_limit_nm: tuple[float, float, float] = (1.5, 1.5, 0.8)
     ref_filter_rad_s: float = 8.0
     wheel_common_rad_s: float = 0.0
-    gains: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    gains: Mapping[str, Mapping[str, float]] = field(default_factory=lambda: dict(FULL_PLANT_GAINS))
     """Per-axis gain overrides: {"roll": {"k1": 1.0}, "pitch": {...}, "yaw": {...}}."""
 
     @classmethod

@@ -184,6 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = {
             "physics_time_s": world.physics_t_s, "sim_time_s": world.t_s, "wall_time_s": wall,
             "epoch_s": world.epoch_s, "world": world.counters.__dict__,
+            "physics_wall_s": (time.monotonic() - world.epoch_wall_s) if world.epoch_wall_s else None,
         }  # fmt: skip
         if standin is not None:
             summary["standin"] = standin.counters.__dict__

@@ -72,6 +72,9 @@ class WorldConfig:
     rate_loop_gain_1_s: float = 20.0
     truth_log: Path | None = None
     truth_log_every: int = 4
+    companion_endpoints: tuple[str, ...] = ("onboard", "serial", "tcp")
+    """Stand-in endpoints the companion may be on: lockstep follows the ATTITUDE sent there
+    (never the GCS link's, whose streams run on their own schedule)."""
 
 
 @dataclass
@@ -119,6 +122,7 @@ class SitlWorld:
         self.t_s = 0.0           # stand-in / drive clock, s
         self.physics_t_s = 0.0   # physics time since the epoch, s
         self.epoch_s: float | None = None if config.lockstep else 0.0
+        self.epoch_wall_s: float | None = None if config.lockstep else time.monotonic()
         self.counters = WorldCounters()
         self._step_index = 0
         self._prev_body_v = self.plant.state[3:6]
@@ -189,12 +193,13 @@ class SitlWorld:
         """One physics step of the world (see the module docstring)."""
         t = self.t_s
         self._telemetry = self._make_telemetry()
-        sent: list[int] = []
+        sent: dict[str, list[int]] = {}
         if self.standin is not None:
             req = self.standin.receive(t, self._telemetry)
             self._request = req
             if self.epoch_s is None and req.armed and req.mode == OFFBOARD and not req.failsafe_active:
                 self.epoch_s = t
+                self.epoch_wall_s = time.monotonic()
                 self.standin.restart_streams(t)
             if self.drives is not None:
                 self.drives.step(t)
@@ -203,7 +208,8 @@ class SitlWorld:
             sent = self.standin.transmit()
         elif self.drives is not None:
             self.drives.step(t)
-        if self.config.lockstep and ATTITUDE_ID in sent:
+        if self.config.lockstep and any(ATTITUDE_ID in ids for name, ids in sent.items()
+                                        if name in self.config.companion_endpoints):
             self._lockstep_wait(t, *before)
         rotors = self._rotor_commands(self._request)
         wheels = self._wheel_commands()

@@ -231,18 +231,19 @@ class Px4StandIn:
         self._telemetry_ok = telemetry_ok
         return self._request
 
-    def transmit(self) -> list[int]:
-        """Send every stream due at the time of the last :meth:`receive`; returns their ids.
+    def transmit(self) -> dict[str, list[int]]:
+        """Send every stream due at the time of the last :meth:`receive`; returns the ids
+        sent, per endpoint name.
 
         ``step`` = ``receive`` + ``transmit``. A lockstep simulator calls them apart to act
         on a mode change (e.g. start its physics) before the telemetry of that instant goes out.
         """
-        sent: list[int] = []
-        for ep in self.endpoints.values():
+        sent: dict[str, list[int]] = {}
+        for name, ep in self.endpoints.items():
             for msg_id in ep.schedule.due(self.t_s):
                 if self._telemetry_ok or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._send_stream(ep, msg_id)
-                    sent.append(msg_id)
+                    sent.setdefault(name, []).append(msg_id)
         return sent
 
     def restart_streams(self, t_s: float) -> None:
