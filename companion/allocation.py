@@ -88,8 +88,12 @@ def allocate(
         if c < lo or c > hi:
             c = min(max(c, lo), hi)
             sat = True
-    thrusts = [min(max(c + di, t_min), t_max) for di in d]
-    rotors = tuple(math.sqrt(ti / ct) for ti in thrusts)
+    sqrt = math.sqrt
+    d1, d2, d3, d4 = d
+    rotors = (
+        sqrt(min(max(c + d1, t_min), t_max) / ct), sqrt(min(max(c + d2, t_min), t_max) / ct),
+        sqrt(min(max(c + d3, t_min), t_max) / ct), sqrt(min(max(c + d4, t_min), t_max) / ct),
+    )
     wheels, wsat = _wheel_speeds(w.yaw_nm, params, wheel_common_rad_s)
     speeds = ActuatorSpeeds(rotors, wheels)  # type: ignore[arg-type]
     return Allocation(speeds, wrench_from_speeds(speeds, params), sat, wsat)
@@ -117,7 +121,8 @@ def wrench_from_speeds(speeds: ActuatorSpeeds, params: RobotParams) -> Wrench:
     zero-yaw row shows up as yaw torque.
     """
     ct, cq, arm = params.thrust_coeff_n_s2, params.torque_coeff_nm_s2, params.arm_m
-    s1, s2, s3, s4 = (x * x for x in speeds.rotors_rad_s)
+    w1, w2, w3, w4 = speeds.rotors_rad_s
+    s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
     wl, wr = speeds.wheels_rad_s
     return Wrench(
         ct * (s1 + s2 + s3 + s4),

@@ -60,16 +60,15 @@ class RBFNetwork:
         """η̂ for the input (x0[, x1]); also caches the activations for ``adapt``."""
         p = self.params
         inv = 1.0 / (2.0 * p.width * p.width)
-        h = self._h
+        exp = math.exp
+        if p.n_inputs == 2:
+            h = [exp(-((x0 - c) * (x0 - c) + (x1 - c) * (x1 - c)) * inv) for c in p.centres]
+        else:
+            h = [exp(-((x0 - c) * (x0 - c)) * inv) for c in p.centres]
+        self._h = h
         y = 0.0
-        two = p.n_inputs == 2
-        for j, c in enumerate(p.centres):
-            d = (x0 - c) * (x0 - c)
-            if two:
-                d += (x1 - c) * (x1 - c)
-            hj = math.exp(-d * inv)
-            h[j] = hj
-            y += self.weights[j] * hj
+        for wj, hj in zip(self.weights, h):
+            y += wj * hj
         return y
 
     def adapt(self, sigma: float, dt_s: float) -> None:
@@ -81,18 +80,17 @@ class RBFNetwork:
             return
         p = self.params
         g = p.gamma * dt_s
+        lk = p.leakage
         w = self.weights
-        h = self._h
+        new = [wj - g * (sigma * hj + lk * wj) for wj, hj in zip(w, self._h)]
         n2 = 0.0
-        for j in range(len(w)):
-            wj = w[j] - g * (sigma * h[j] + p.leakage * w[j])
-            w[j] = wj
+        for wj in new:
             n2 += wj * wj
         bound = p.weight_bound
         if n2 > bound * bound:
             scale = bound / math.sqrt(n2)
-            for j in range(len(w)):
-                w[j] *= scale
+            new = [wj * scale for wj in new]
+        w[:] = new  # in place: callers may hold the list
 
     def weight_norm(self) -> float:
         """‖ŵ‖."""

@@ -55,81 +55,171 @@ def initial_state(
     return s
 
 
+def _kernel(P: RobotParams):
+    """The derivative and the fused RK4 step for one parameter set, with every coefficient
+    looked up once (``RobotParams`` is frozen), the body ↔ heading-frame rotations written
+    out (R = Rz Ry Rx: the water forces only need Ry Rx) and the sines shared. Same model as
+    the plain form; results agree with it to rounding (tests/test_dynamics_speedup.py)."""
+    ct = P.thrust_coeff_n_s2
+    cq = P.torque_coeff_nm_s2
+    k_pad = P.paddle_coeff / P.wheel_track_m
+    arm_ct = P.arm_m * ct
+    f_wheel_k = P.wheel_force_coeff_n_s
+    su_l, su_q = P.surge_lin_n_s_m, P.surge_quad_n_s2_m2
+    sw_l, sw_q = P.sway_lin_n_s_m, P.sway_quad_n_s2_m2
+    kz, hv_l = P.heave_stiffness_n_m, P.heave_lin_n_s_m
+    mu, mv, mw = P.surge_mass_kg, P.sway_mass_kg, P.heave_mass_kg
+    m11, m22, m33 = P.m11, P.m22, P.m33
+    m23, m31, m12 = m22 - m33, m33 - m11, m11 - m22
+    mg = P.mass_kg * P.gravity_m_s2
+    gm_r, gm_p = P.gm_roll_m, P.gm_pitch_m
+    ro_l, ro_q = P.roll_lin_nm_s, P.roll_quad_nm_s2
+    pi_l, pi_q = P.pitch_lin_nm_s, P.pitch_quad_nm_s2
+    ya_l, ya_q = P.yaw_lin_nm_s, P.yaw_quad_nm_s2
+    kr, kw = 1.0 / P.rotor_time_constant_s, 1.0 / P.wheel_time_constant_s
+    sin, cos = math.sin, math.cos
+
+    def rigid(z, u, v, w, phi, theta, psi, p, q, r, w1, w2, w3, w4, wl, wr, dist):
+        """Derivatives of states 0..11 (position … body rates); x, y do not feed back."""
+        d0, d1, d2, d3, d4, d5 = dist
+        sphi, cphi = sin(phi), cos(phi)
+        sth, cth = sin(theta), cos(theta)
+        spsi, cpsi = sin(psi), cos(psi)
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        thrust = ct * (s1 + s2 + s3 + s4)
+        tau_x = arm_ct * (s1 - s2 - s3 + s4)
+        tau_y = arm_ct * (s1 + s2 - s3 - s4)
+        tau_z = cq * (s1 - s2 + s3 - s4) + k_pad * (wl - wr)
+        # Velocity in the heading frame, Ry(θ) Rx(φ) v (then Rz(ψ) gives NED): R = Rz Ry Rx.
+        vb = sphi * v + cphi * w
+        vh = cphi * v - sphi * w
+        uh = cth * u + sth * vb
+        dz = cth * vb - sth * u
+        # Water forces in the heading frame / world vertical, rotated back into the body by
+        # Rx(φ)ᵀ Ry(θ)ᵀ (the heading rotation cancels: Rzᵀ acts on e_z as the identity).
+        fu = -(su_l + su_q * abs(uh)) * uh
+        fv = -(sw_l + sw_q * abs(vh)) * vh
+        fzw = -kz * z - hv_l * dz
+        fc = sth * fu + cth * fzw
+        fx = cth * fu - sth * fzw + f_wheel_k * (wl + wr)
+        fy = cphi * fv + sphi * fc
+        fz = cphi * fc - sphi * fv - thrust
+        buoy = mg + kz * z
+        mx = tau_x - (ro_l + ro_q * abs(p)) * p - buoy * gm_r * sphi * cth
+        my = tau_y - (pi_l + pi_q * abs(q)) * q - buoy * gm_p * sth
+        mz = tau_z - (ya_l + ya_q * abs(r)) * r
+        qr = q * sphi + r * cphi
+        return (
+            cpsi * uh - spsi * vh, spsi * uh + cpsi * vh, dz,
+            (r * mv * v - q * mw * w + fx) / mu + d0,
+            (p * mw * w - r * mu * u + fy) / mv + d1,
+            (q * mu * u - p * mv * v + fz) / mw + d2,
+            p + qr * (sth / cth), q * cphi - r * sphi, qr / cth,
+            (m23 * q * r + mx) / m11 + d3,
+            (m31 * p * r + my) / m22 + d4,
+            (m12 * p * q + mz) / m33 + d5,
+        )  # fmt: skip
+
+    def deriv(s, cmd, dist):
+        """ds/dt, all 18 states."""
+        c0, c1, c2, c3, c4, c5 = cmd
+        _, _, z, u, v, w, phi, th, psi, p, q, r, w1, w2, w3, w4, wl, wr = s
+        return (*rigid(z, u, v, w, phi, th, psi, p, q, r, w1, w2, w3, w4, wl, wr, dist),
+                kr * (c0 - w1), kr * (c1 - w2), kr * (c2 - w3), kr * (c3 - w4),
+                kw * (c4 - wl), kw * (c5 - wr))  # fmt: skip
+
+    def _lag_gains(k, h):
+        """RK4 on the linear lag ẋ = k (c − x) with c held: every stage value is
+        x + g·k (c − x), g = (stage 2, 3, 4 offsets, final step); the same numbers RK4 gives."""
+        e = k * 0.5 * h
+        return (0.5 * h, 0.5 * h * (1.0 - e), h * (1.0 - e + e * e),
+                h / 6.0 * (6.0 - 6.0 * e + 4.0 * e * e - 2.0 * e * e * e))  # fmt: skip
+
+    gains_cache: dict[float, tuple] = {}
+
+    def step(s, cmd, dist, h):
+        """One RK4 step of ``h`` s: the rigid body by its four stages, the actuator lags
+        (linear, command held) by their RK4 stage values in closed form."""
+        x0, y0, z, u, v, w, phi, th, psi, p, q, r, w1, w2, w3, w4, wl, wr = s
+        c0, c1, c2, c3, c4, c5 = cmd
+        g = gains_cache.get(h)
+        if g is None:
+            if len(gains_cache) > 16:
+                gains_cache.clear()
+            g = gains_cache[h] = (_lag_gains(kr, h), _lag_gains(kw, h))
+        (gr1, gr2, gr3, gr4), (gw1, gw2, gw3, gw4) = g
+        e1, e2, e3, e4 = kr * (c0 - w1), kr * (c1 - w2), kr * (c2 - w3), kr * (c3 - w4)
+        el, er = kw * (c4 - wl), kw * (c5 - wr)
+        h2 = 0.5 * h
+        a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11 = rigid(
+            z, u, v, w, phi, th, psi, p, q, r, w1, w2, w3, w4, wl, wr, dist)
+        b0, b1, b2, b3, b4, b5, b6, b7, b8, b9, b10, b11 = rigid(
+            z + h2 * a2, u + h2 * a3, v + h2 * a4, w + h2 * a5, phi + h2 * a6, th + h2 * a7,
+            psi + h2 * a8, p + h2 * a9, q + h2 * a10, r + h2 * a11,
+            w1 + gr1 * e1, w2 + gr1 * e2, w3 + gr1 * e3, w4 + gr1 * e4,
+            wl + gw1 * el, wr + gw1 * er, dist)  # fmt: skip
+        c0, c1, c2, c3, c4, c5, c6, c7, c8, c9, c10, c11 = rigid(
+            z + h2 * b2, u + h2 * b3, v + h2 * b4, w + h2 * b5, phi + h2 * b6, th + h2 * b7,
+            psi + h2 * b8, p + h2 * b9, q + h2 * b10, r + h2 * b11,
+            w1 + gr2 * e1, w2 + gr2 * e2, w3 + gr2 * e3, w4 + gr2 * e4,
+            wl + gw2 * el, wr + gw2 * er, dist)  # fmt: skip
+        d0, d1, d2, d3, d4, d5, d6, d7, d8, d9, d10, d11 = rigid(
+            z + h * c2, u + h * c3, v + h * c4, w + h * c5, phi + h * c6, th + h * c7,
+            psi + h * c8, p + h * c9, q + h * c10, r + h * c11,
+            w1 + gr3 * e1, w2 + gr3 * e2, w3 + gr3 * e3, w4 + gr3 * e4,
+            wl + gw3 * el, wr + gw3 * er, dist)  # fmt: skip
+        h6 = h / 6.0
+        return [
+            x0 + h6 * (a0 + 2.0 * b0 + 2.0 * c0 + d0),
+            y0 + h6 * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+            z + h6 * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
+            u + h6 * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+            v + h6 * (a4 + 2.0 * b4 + 2.0 * c4 + d4),
+            w + h6 * (a5 + 2.0 * b5 + 2.0 * c5 + d5),
+            phi + h6 * (a6 + 2.0 * b6 + 2.0 * c6 + d6),
+            th + h6 * (a7 + 2.0 * b7 + 2.0 * c7 + d7),
+            psi + h6 * (a8 + 2.0 * b8 + 2.0 * c8 + d8),
+            p + h6 * (a9 + 2.0 * b9 + 2.0 * c9 + d9),
+            q + h6 * (a10 + 2.0 * b10 + 2.0 * c10 + d10),
+            r + h6 * (a11 + 2.0 * b11 + 2.0 * c11 + d11),
+            w1 + gr4 * e1, w2 + gr4 * e2, w3 + gr4 * e3, w4 + gr4 * e4,
+            wl + gw4 * el, wr + gw4 * er,
+        ]  # fmt: skip
+
+    return deriv, step
+
+
+_KERNELS: dict[int, tuple] = {}
+
+
+def _kernel_for(P: RobotParams):
+    """(P, deriv, step) for ``P``, built once per parameter object (bounded cache)."""
+    k = _KERNELS.get(id(P))
+    if k is None or k[0] is not P:
+        if len(_KERNELS) >= 256:
+            _KERNELS.clear()
+        k = (P, *_kernel(P))
+        _KERNELS[id(P)] = k
+    return k
+
+
 def derivative(
     s: list[float], cmd: list[float], dist: list[float], P: RobotParams
 ) -> list[float]:
     """ds/dt for state ``s``, actuator commands ``cmd`` (4 rotor + 2 wheel speeds, rad/s,
     already clipped) and disturbance accelerations ``dist`` (surge, sway, heave m/s²;
     roll, pitch, yaw rad/s²)."""
-    _, _, z, u, v, w, phi, theta, psi, p, q, r, w1, w2, w3, w4, wl, wr = s
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
-    ct = P.thrust_coeff_n_s2
-    t1, t2, t3, t4 = ct * w1 * w1, ct * w2 * w2, ct * w3 * w3, ct * w4 * w4
-    thrust = t1 + t2 + t3 + t4
-    tau_x = P.arm_m * (t1 - t2 - t3 + t4)
-    tau_y = P.arm_m * (t1 + t2 - t3 - t4)
-    tau_z = P.torque_coeff_nm_s2 * (w1 * w1 - w2 * w2 + w3 * w3 - w4 * w4) + (
-        P.paddle_coeff / P.wheel_track_m
-    ) * (wl - wr)
-    f_wheel = P.wheel_force_coeff_n_s * (wl + wr)
-    # Rotation body → NED, R = Rz(ψ) Ry(θ) Rx(φ).
-    r11, r12, r13 = cpsi * cth, cpsi * sth * sphi - spsi * cphi, cpsi * sth * cphi + spsi * sphi
-    r21, r22, r23 = spsi * cth, spsi * sth * sphi + cpsi * cphi, spsi * sth * cphi - cpsi * sphi
-    r31, r32, r33 = -sth, cth * sphi, cth * cphi
-    dx = r11 * u + r12 * v + r13 * w
-    dy = r21 * u + r22 * v + r23 * w
-    dz = r31 * u + r32 * v + r33 * w
-    # Water forces act in the horizontal plane (heading frame) and on the vertical (world):
-    # surge/sway drag on the horizontal velocity, heave spring (gravity + buoyancy) and damping.
-    uh, vh = dx * cpsi + dy * spsi, -dx * spsi + dy * cpsi
-    fu = -(P.surge_lin_n_s_m + P.surge_quad_n_s2_m2 * abs(uh)) * uh
-    fv = -(P.sway_lin_n_s_m + P.sway_quad_n_s2_m2 * abs(vh)) * vh
-    fxw, fyw = fu * cpsi - fv * spsi, fu * spsi + fv * cpsi
-    fzw = -P.heave_stiffness_n_m * z - P.heave_lin_n_s_m * dz
-    mu, mv, mw = P.surge_mass_kg, P.sway_mass_kg, P.heave_mass_kg
-    fx = r11 * fxw + r21 * fyw + r31 * fzw + f_wheel
-    fy = r12 * fxw + r22 * fyw + r32 * fzw
-    fz = r13 * fxw + r23 * fyw + r33 * fzw - thrust
-    du = (r * mv * v - q * mw * w + fx) / mu + dist[0]
-    dv = (p * mw * w - r * mu * u + fy) / mv + dist[1]
-    dw = (q * mu * u - p * mv * v + fz) / mw + dist[2]
-    m11, m22, m33 = P.m11, P.m22, P.m33
-    buoy = P.mass_kg * P.gravity_m_s2 + P.heave_stiffness_n_m * z
-    mx = (
-        tau_x
-        - (P.roll_lin_nm_s + P.roll_quad_nm_s2 * abs(p)) * p
-        - buoy * P.gm_roll_m * sphi * cth
-    )
-    my = tau_y - (P.pitch_lin_nm_s + P.pitch_quad_nm_s2 * abs(q)) * q - buoy * P.gm_pitch_m * sth
-    mz = tau_z - (P.yaw_lin_nm_s + P.yaw_quad_nm_s2 * abs(r)) * r
-    dp = ((m22 - m33) * q * r + mx) / m11 + dist[3]
-    dq = ((m33 - m11) * p * r + my) / m22 + dist[4]
-    dr = ((m11 - m22) * p * q + mz) / m33 + dist[5]
-    tth = sth / cth
-    dphi = p + (q * sphi + r * cphi) * tth
-    dtheta = q * cphi - r * sphi
-    dpsi = (q * sphi + r * cphi) / cth
-    kr, kw = 1.0 / P.rotor_time_constant_s, 1.0 / P.wheel_time_constant_s
-    return [
-        dx, dy, dz, du, dv, dw, dphi, dtheta, dpsi, dp, dq, dr,
-        kr * (cmd[0] - w1), kr * (cmd[1] - w2), kr * (cmd[2] - w3), kr * (cmd[3] - w4),
-        kw * (cmd[4] - wl), kw * (cmd[5] - wr),
-    ]  # fmt: skip
+    return list(_kernel_for(P)[1](s, cmd, dist))
 
 
 def rk4_step(
     s: list[float], cmd: list[float], dist: list[float], P: RobotParams, h: float
 ) -> list[float]:
     """One RK4 step of ``h`` seconds with ``cmd`` and ``dist`` held."""
-    k1 = derivative(s, cmd, dist, P)
-    h2 = 0.5 * h
-    k2 = derivative([a + h2 * b for a, b in zip(s, k1)], cmd, dist, P)
-    k3 = derivative([a + h2 * b for a, b in zip(s, k2)], cmd, dist, P)
-    k4 = derivative([a + h * b for a, b in zip(s, k3)], cmd, dist, P)
-    h6 = h / 6.0
-    return [a + h6 * (b + 2.0 * c + 2.0 * d + e) for a, b, c, d, e in zip(s, k1, k2, k3, k4)]
+    k = _KERNELS.get(id(P))
+    if k is None or k[0] is not P:
+        k = _kernel_for(P)
+    return k[2](s, cmd, dist, h)
 
 
 def clip_commands(rotor_rad_s, wheel_rad_s, P: RobotParams) -> list[float]:
