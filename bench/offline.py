@@ -1,0 +1,151 @@
+"""Benchmark 2: the offline closed loop (40 s circle, plant 1 kHz RK4, controller 250 Hz), and
+its peers per simulated second.
+
+- ours: ``run_scenario(SCENARIOS["circle"], "proposed")`` wall time (median of repeats).
+- peer ``solve_ivp``: the same plant (``sitl_plant.dynamics.derivative``) and the same
+  ``FlightController``, integrated by ``scipy.integrate.solve_ivp`` (RK45, rtol 1e-6,
+  atol 1e-9) one 1 ms interval at a time (the disturbance is resampled every 1 ms, so it is
+  piecewise constant there) with the controller's commands held over each 4 ms (ZOH).
+  Accuracy: its final position is compared with our RK4 run over the same time (≤ 1 cm).
+  It runs a shorter stretch of the circle (scipy's per-call overhead makes 40 s take minutes);
+  compared per simulated second.
+- peer RotorPy (``rotorpy.vehicles.multirotor.Multirotor.step``, Crazyflie parameters, 1 ms
+  steps with constant motor commands): a peer quadrotor simulator in Python, per simulated
+  second; in a subprocess, from ``/tmp/rotorpy-env`` or the venv if it is installed there.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+from bench.common import Result, median
+
+ROTORPY_DIRS = [os.environ.get("ROTORPY_PATH", ""), "/tmp/rotorpy-env"]
+
+
+def ours(repeats: int) -> tuple[float, dict]:
+    from sitl_plant.scenarios import SCENARIOS, run_scenario
+
+    times = []
+    run = None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        run = run_scenario(SCENARIOS["circle"], "proposed")
+        times.append(time.perf_counter() - t0)
+    return median(times), {"wall_s_runs": times, "max_position_error_after_20s_m": run.metrics["max_position_error_after_20s_m"]}
+
+
+def _flight(duration_s: float, use_ivp: bool) -> tuple[list[float], float]:
+    """Closed loop for ``duration_s``; returns (final state, wall s)."""
+    import numpy as np
+    from scipy.integrate import solve_ivp
+
+    from companion.flight import FlightConfig, FlightController
+    from companion.model import RobotParams
+    from companion.position import circle_reference
+    from sitl_plant.disturbance import Disturbance
+    from sitl_plant.dynamics import WaterSurfacePlant, derivative, initial_state
+    from sitl_plant.scenarios import SCENARIOS
+    from sitl_plant.sim import vehicle_state
+
+    sc = SCENARIOS["circle"]
+    params = RobotParams()
+    fc = FlightController(FlightConfig.for_circle("proposed"), RobotParams())
+    plant = WaterSurfacePlant(params, initial_state(-2.0, -8.0, params=params))
+    dist = Disturbance(sc.disturbance, 0)
+    h, n = 1e-3, 4
+    steps = int(round(duration_s * 250))
+    t0 = time.perf_counter()
+    for k in range(steps):
+        t = k * n * h
+        out = fc.step(vehicle_state(plant.state), circle_reference(t), n * h)
+        sp = out.allocation.speeds
+        plant.set_commands(sp.rotors_rad_s, sp.wheels_rad_s)
+        for i in range(n):
+            d = dist.sample(t + i * h)
+            if use_ivp:
+                cmd = plant.commands
+                sol = solve_ivp(lambda _t, y: derivative(list(y), cmd, d, params), (0.0, h),
+                                np.asarray(plant.state), method="RK45", rtol=1e-6, atol=1e-9)  # fmt: skip
+                plant.state = [float(x) for x in sol.y[:, -1]]
+            else:
+                plant.step(h, d)
+    return list(plant.state), time.perf_counter() - t0
+
+
+def solve_ivp_peer(duration_s: float) -> dict:
+    s_ivp, wall_ivp = _flight(duration_s, True)
+    s_rk4, wall_rk4 = _flight(duration_s, False)
+    dpos = math.hypot(s_ivp[0] - s_rk4[0], s_ivp[1] - s_rk4[1])
+    return {"sim_s": duration_s, "wall_s": wall_ivp, "wall_s_per_sim_s": wall_ivp / duration_s,
+            "ours_same_loop_wall_s_per_sim_s": wall_rk4 / duration_s,
+            "final_position_difference_m": dpos, "accuracy_matched": dpos <= 0.01}  # fmt: skip
+
+
+_ROTORPY_SCRIPT = r"""
+import json, sys, time
+import numpy as np
+from rotorpy.vehicles.multirotor import Multirotor
+from rotorpy.vehicles.crazyflie_params import quad_params
+sim_s = float(sys.argv[1])
+v = Multirotor(quad_params)
+s = {k: np.array(x, dtype=float) for k, x in v.initial_state.items()}
+hover = float(np.sqrt(quad_params['mass'] * 9.81 / (4 * quad_params['k_eta'])))
+ctrl = {'cmd_motor_speeds': np.full(4, hover), 'cmd_thrust': None, 'cmd_moment': None, 'cmd_q': None}
+n = int(round(sim_s * 1000))
+t0 = time.perf_counter()
+for _ in range(n):
+    s = v.step(s, ctrl, 1e-3)
+wall = time.perf_counter() - t0
+import rotorpy
+print(json.dumps({'wall_s': wall, 'sim_s': sim_s, 'wall_s_per_sim_s': wall / sim_s,
+                  'version': getattr(rotorpy, '__version__', None)}))
+"""
+
+
+def rotorpy_peer(sim_s: float) -> dict:
+    env = dict(os.environ)
+    paths = [p for p in ROTORPY_DIRS if p and os.path.isdir(p)]
+    env["PYTHONPATH"] = os.pathsep.join(paths + [env.get("PYTHONPATH", "")])
+    try:
+        p = subprocess.run([sys.executable, "-c", _ROTORPY_SCRIPT, str(sim_s)], capture_output=True,
+                           text=True, timeout=600, env=env)  # fmt: skip
+    except subprocess.TimeoutExpired:
+        return {"error": "timed out"}
+    if p.returncode != 0:
+        return {"error": (p.stderr.strip().splitlines() or ["failed"])[-1]}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def run(quick: bool = False) -> list[Result]:
+    wall, det = ours(3 if quick else 5)
+    per_sim = wall / 40.0
+    ivp = solve_ivp_peer(2.0 if quick else 5.0)
+    rp = rotorpy_peer(1.0 if quick else 3.0)
+    det = {**det, "solve_ivp": ivp, "rotorpy": rp}
+    out = [
+        Result("offline_circle_40s", 40.0 / wall, "x real time", ">= 50 x", note=f"wall {wall:.3f} s for 40 s "
+               f"(goal in wall time: <= 0.8 s)", higher_is_better=True, details=det),  # fmt: skip
+        Result("offline_vs_solve_ivp", per_sim, "s wall per sim s", "ratio >= 10",
+               "same plant+controller, scipy solve_ivp RK45 rtol 1e-6, 250 Hz ZOH", ivp["wall_s_per_sim_s"],
+               note=f"final position difference {ivp['final_position_difference_m']:.2e} m over {ivp['sim_s']:g} s "
+               f"(accuracy matched: {ivp['accuracy_matched']})", details=ivp),  # fmt: skip
+    ]
+    if "error" in rp:
+        out.append(Result("offline_vs_rotorpy", per_sim, "s wall per sim s", "ratio >= 10", None, None,
+                          note=f"RotorPy not run: {rp['error']}", details=rp))  # fmt: skip
+    else:
+        out.append(Result("offline_vs_rotorpy", per_sim, "s wall per sim s", "ratio >= 10",
+                          f"RotorPy {rp.get('version') or ''} Multirotor.step at 1 kHz (plant only, no controller)",
+                          rp["wall_s_per_sim_s"], details=rp))  # fmt: skip
+    return out
+
+
+if __name__ == "__main__":
+    for r in run(quick=True):
+        print(r.name, r.value, r.peer_value, r.note)
