@@ -47,7 +47,7 @@ from companion.model import RobotParams
 from companion.position import PositionReference
 from mavlink_bridge.companion import Companion, CompanionConfig
 from mavlink_bridge.profiles import RateSetpoint, RotorSetpoint, SetpointProfile
-from mavlink_bridge.px4_modes import OFFBOARD
+from mavlink_bridge.px4_modes import OFFBOARD, do_set_mode_params
 
 log = logging.getLogger("cdr.companion")
 
@@ -194,7 +194,10 @@ class CompanionApp:
         self.guard = TelemetryGuard()
         self.stats = LoopStats()
         self.state = State.CONNECT
-        self.controller = FlightController(self.flight_config, self.model)
+        try:
+            self.controller = FlightController(self.flight_config, self.model)
+        except ValueError as e:  # unknown law id or gain name
+            raise ConfigError(f"control: {e}") from e
         self.mission: Mission | None = None
         self._mission_t0: float | None = None
         self._position: PositionSample | None = None
@@ -207,6 +210,8 @@ class CompanionApp:
         self._drive_fault_reported = False
         self._streaming_cycles = 0
         self._arm_attempted = False
+        self._arm_attempts = 0
+        self._next_arm_attempt_s = -math.inf
         self.log_path = cfg["run"]["log"]
         self.flight_log: FlightLog | None = None
 
@@ -390,13 +395,12 @@ class CompanionApp:
             self._transition(State.STREAMING, "attitude back; waiting for an explicit re-entry")
             self._streaming_cycles = 0
             self._arm_attempted = False  # with run.arm the companion re-enters by itself
+            self._arm_attempts = 0
         if self.state is State.STREAMING:
             self._streaming_cycles += 1
             if (self.cfg["run"]["arm"] and not offboard and not self._arm_attempted
                     and self._streaming_cycles >= self.rate_hz * 0.5):  # PX4 wants a stream first
-                self._arm_attempted = True
                 self._enter_offboard()
-                offboard = self._offboard_armed()
         if self.state is State.STREAMING and offboard and (not self._await_reentry or self._seen_not_offboard):
             self._start_mission(att)
         if self.state is State.MISSION and not offboard:
@@ -422,17 +426,32 @@ class CompanionApp:
         self._transition(State.MISSION, f"{self.mission.name} for {self.mission.duration_s:g} s")
 
     def _enter_offboard(self) -> None:
-        """``run.arm``: arm and switch to OFFBOARD ourselves (setpoints are already streaming)."""
+        """``run.arm``: arm and switch to OFFBOARD ourselves, without blocking the loop.
+
+        One step per control cycle, retried every 0.5 s: ARM until the heartbeat shows
+        armed, then DO_SET_MODE OFFBOARD until it shows OFFBOARD (the setpoints keep
+        streaming meanwhile, as PX4 requires). The mission then starts at the first
+        ATTITUDE processed after that heartbeat, exactly as with an operator's switch.
+        """
         assert self.companion is not None
-        prev = self.state
-        self._transition(State.ARMING)
-        for _ in range(3):
-            self._send_idle()
-            self.companion.service()
-        ok = self.companion.arm().ok and self.companion.set_offboard().ok
-        if not ok:
-            log.error("arming / OFFBOARD refused")
-        self._transition(prev if prev is not State.ARMING else State.STREAMING)
+        now = self.clock()
+        st = self.companion.state
+        if st is None or now < self._next_arm_attempt_s:
+            return
+        self._next_arm_attempt_s = now + 0.5
+        conn, target = self.companion.connection, self.companion.target
+        if not st.armed:
+            params = (1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            command = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        else:
+            params = (*do_set_mode_params(OFFBOARD), 0.0, 0.0, 0.0, 0.0)
+            command = mavlink.MAV_CMD_DO_SET_MODE
+        self._arm_attempts += 1
+        if self._arm_attempts > 20:
+            log.error("arming / OFFBOARD not accepted after %d attempts; giving up", self._arm_attempts - 1)
+            self._arm_attempted = True
+            return
+        conn.send(conn.mav.command_long_encode(target.sysid, target.compid, command, 0, *params))
 
     def _send_idle(self) -> None:
         """Idle rotor setpoint (the stream PX4 needs before OFFBOARD) and wheels at rest."""

@@ -78,6 +78,25 @@ def truth_summary(truth_csv: Path, mission: str = "circle", after_s: float = 20.
     return out
 
 
+class _stdout_to:
+    """Redirect file descriptor 1 (native libraries' stdout) to a file for a block."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def __enter__(self) -> None:
+        sys.stdout.flush()
+        self._saved = os.dup(1)
+        self._file = open(self.path, "ab")
+        os.dup2(self._file.fileno(), 1)
+
+    def __exit__(self, *exc: object) -> None:
+        sys.stdout.flush()
+        os.dup2(self._saved, 1)
+        os.close(self._saved)
+        self._file.close()
+
+
 def _terminate(p: subprocess.Popen, timeout_s: float = 10.0) -> int:
     if p.poll() is None:
         p.send_signal(signal.SIGTERM)
@@ -130,11 +149,17 @@ def run_demo(args: argparse.Namespace) -> dict:
             "--duration", str(args.duration), "--log", str(flight), "--profile", args.profile,
             "--summary-json", str(companion_json),
         ]  # fmt: skip
+        for override in args.companion_set:
+            companion_cmd += ["--set", override]
+        if args.companion_arm:
+            companion_cmd.append("--arm")
         companion = subprocess.Popen(companion_cmd, stdout=open(out / "companion.out", "w"),
                                      stderr=open(out / "companion.log", "w"), cwd=REPO)  # fmt: skip
-        from sitl_plant.operator import run_operator
+        if not args.companion_arm:
+            from sitl_plant.operator import run_operator
 
-        result["operator"] = run_operator(f"udpin://127.0.0.1:{gcs_port}", timeout_s=30.0)
+            with _stdout_to(out / "operator.log"):  # MAVSDK's native library logs to fd 1
+                result["operator"] = run_operator(f"udpin://127.0.0.1:{gcs_port}", timeout_s=30.0)
         budget = args.duration * (1.5 if args.realtime else 1.0) + 120.0
         try:
             companion.wait(budget)
@@ -168,8 +193,9 @@ def run_demo(args: argparse.Namespace) -> dict:
         lockstep=not args.realtime, link="serial" if args.serial else "udp", profile=args.profile,
         wall_time_s=wall, companion_state=comp_summary.get("state"),
         mission_cycles=comp_summary.get("mission_cycles"),
-        lockstep_timeouts=plant_summary["world"].get("lockstep_timeouts_mavlink", 0)
-        + plant_summary["world"].get("lockstep_timeouts_can", 0),
+        lockstep_timeouts_in_mission=sum(
+            1 for t in plant_summary["world"].get("timeout_physics_times_s", []) if 0.0 < t < args.duration
+        ),
         **result,
     )  # fmt: skip
     return summary
@@ -187,6 +213,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="out/sitl-demo", help="logs, truth log and summaries go here")
     ap.add_argument("--summary-json", type=Path, help="write the summary here")
+    ap.add_argument("--companion-arm", action="store_true",
+                    help="no MAVSDK operator: the companion arms and enters OFFBOARD itself (--arm)")
+    ap.add_argument("--companion-set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="extra cdr-companion --set override (repeatable)")
     a = ap.parse_args(argv)
     if a.px4_version is None:
         a.px4_version = "1.14.0" if a.profile == "actuator-set" else "1.13.3"

@@ -56,7 +56,7 @@ async def arm_and_offboard(gcs_url: str, timeout_s: float = 30.0, settle_s: floa
         )  # fmt: skip
         ack = await MavlinkDirectAsync(system).send_command(command)
         mode = await _first(telemetry.subscribe_flight_mode(), lambda m: m == FlightMode.OFFBOARD, timeout_s)
-        return {"flight_mode": str(mode), "armed": True, "do_set_mode_ack": getattr(ack, "fields_json", str(ack))}
+        return {"flight_mode": getattr(mode, "name", str(mode)), "armed": True, "do_set_mode_ack": getattr(ack, "fields_json", str(ack))}
     finally:
         drone.destroy()
 

@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-disturbance", action="store_true")
     ap.add_argument("--start", type=_pose, help="initial X,Y,YAW; default: the circle's start (-2,-8,ψ_d(0))")
     ap.add_argument("--physics-rate", type=float, default=1000.0, help="Hz")
+    ap.add_argument("--control-rate", type=float, default=250.0,
+                    help="lockstep I/O grid, Hz: the companion's ATTITUDE rate (default 250)")
     ap.add_argument("--lockstep-timeout", type=float, default=0.5, help="wall s to wait for the companion")
     ap.add_argument("--truth-log", type=Path, help="CSV of the true state, applied outputs, disturbances")
     ap.add_argument("--bind", default="127.0.0.1", help="address every server binds (explicit!)")
@@ -158,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
             physics_hz=a.physics_rate, lockstep=a.lockstep, lockstep_timeout_s=a.lockstep_timeout,
             seed=a.seed, disturbance=dist, x0_m=start[0], y0_m=start[1], yaw0_rad=start[2],
             gear_ratio=a.gear_ratio, truth_log=a.truth_log,
+            io_every_steps=max(1, round(a.physics_rate / a.control_rate)) if a.lockstep else 1,
         ),
         standin, drives,
     )  # fmt: skip

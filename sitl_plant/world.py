@@ -72,6 +72,10 @@ class WorldConfig:
     rate_loop_gain_1_s: float = 20.0
     truth_log: Path | None = None
     truth_log_every: int = 4
+    io_every_steps: int = 1
+    """Step the stand-in and the drives every this many physics steps. Real time: 1 (a
+    setpoint is applied within 1 ms). Lockstep: the control period (4 at 1 kHz / 250 Hz),
+    which quantises the other streams and the drives' cyclic frames to that grid."""
     companion_endpoints: tuple[str, ...] = ("onboard", "serial", "tcp")
     """Stand-in endpoints the companion may be on: lockstep follows the ATTITUDE sent there
     (never the GCS link's, whose streams run on their own schedule)."""
@@ -89,6 +93,8 @@ class WorldCounters:
     realtime_overruns: int = 0
     wait_mavlink_s: float = 0.0
     wait_can_s: float = 0.0
+    timeout_physics_times_s: list[float] = field(default_factory=list)
+    """Physics time of each lockstep timeout (the first 100)."""
 
 
 class _Truth:
@@ -192,6 +198,13 @@ class SitlWorld:
     def step(self) -> None:
         """One physics step of the world (see the module docstring)."""
         t = self.t_s
+        if self._step_index % self.config.io_every_steps:
+            # Between I/O instants (lockstep): physics only, commands held.
+            if self.physics_running:
+                self._physics_step()
+            self._step_index += 1
+            self.t_s = self._step_index * self.h
+            return
         self._telemetry = self._make_telemetry()
         sent: dict[str, list[int]] = {}
         if self.standin is not None:
@@ -261,6 +274,8 @@ class SitlWorld:
                 self.counters.wait_can_s += t1 - (t_mav or t1)
                 break
             if time.monotonic() > deadline:
+                if len(self.counters.timeout_physics_times_s) < 100:
+                    self.counters.timeout_physics_times_s.append(self.physics_t_s)
                 if need_mav and not mav_ok:
                     self.counters.lockstep_timeouts_mavlink += 1
                     self._mav_engaged = False

@@ -240,7 +240,10 @@ class Px4StandIn:
         """
         sent: dict[str, list[int]] = {}
         for name, ep in self.endpoints.items():
-            for msg_id in ep.schedule.due(self.t_s):
+            # ATTITUDE last: a companion that runs a control cycle per ATTITUDE then has the
+            # position (and everything else) of the same instant when it does.
+            due = sorted(ep.schedule.due(self.t_s), key=lambda m: m == M.MAVLINK_MSG_ID_ATTITUDE)
+            for msg_id in due:
                 if self._telemetry_ok or msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
                     self._send_stream(ep, msg_id)
                     sent.setdefault(name, []).append(msg_id)
