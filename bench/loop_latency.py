@@ -10,9 +10,10 @@ frame to a bare UDP echo (a Python subprocess: recvfrom → sendto, nothing else
 
 Timed: ``perf_counter_ns`` just before ``sendto`` of ATTITUDE k → ``perf_counter_ns`` just
 after ``recvfrom`` returns the companion's SET_ACTUATOR_CONTROL_TARGET (resp. the echoed
-datagram). The n-th setpoint is the answer to the n-th ATTITUDE (one cycle per ATTITUDE;
-checked: the companion's ``skipped_attitude`` count must be 0 for the pairing to hold).
-Deadline miss: no answer within one period (4 ms). Both sides run on the same 2 cores with
+datagram, tagged with k). A setpoint is paired with the newest ATTITUDE sent before it (the
+companion answers the newest frame it holds; the setpoint carries no reference to its input).
+Deadline miss: an ATTITUDE with no setpoint before the next ATTITUDE is sent (one period,
+4 ms) — including frames the companion skipped because two arrived in one poll. Both sides run on the same 2 cores with
 the sender, so the echo carries the same scheduling noise: the fair limit.
 """
 
@@ -80,7 +81,9 @@ def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
     period = 1.0 / rate_hz
     pc = time.perf_counter_ns
     sent_att: list[int] = []
-    got_sp: list[int] = []
+    lat: list[int] = []
+    answered: set[int] = set()
+    late = 0
     echo_sent: dict[int, int] = {}
     echo_lat: list[int] = []
     in_mission = False
@@ -148,9 +151,13 @@ def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
                                 in_mission = True  # first non-idle setpoint: the mission runs
                             elif in_mission and measuring_from is None:
                                 measuring_from = time.perf_counter()
-                                t_start_meas = measuring_from
-                            elif in_mission and measuring_from is not None and len(got_sp) < len(sent_att):
-                                got_sp.append(t_rx)
+                            elif in_mission and measuring_from is not None and sent_att:
+                                idx = len(sent_att) - 1  # the newest ATTITUDE sent before this answer
+                                if idx in answered:
+                                    late += 1  # a second answer in one period: an older frame's, late
+                                else:
+                                    answered.add(idx)
+                                    lat.append(t_rx - sent_att[idx])
                 r, _, _ = select.select([sock], [], [], 0)
             if measuring_from is not None and time.perf_counter() - measuring_from >= duration_s:
                 break
@@ -164,13 +171,12 @@ def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
         echo.wait(5)
         sock.close()
     comp_summary = json.loads(summary.read_text()) if summary.exists() else {}
-    lat = [b - a for a, b in zip(sent_att, got_sp)]
     lat_us = [x / 1e3 for x in lat]
     echo_us = [x / 1e3 for x in echo_lat]
     period_us = period * 1e6
-    misses = sum(1 for x in lat_us if x > period_us) + max(0, len(sent_att) - len(got_sp) - 1)
+    misses = sum(1 for x in lat_us if x > period_us) + (len(sent_att) - len(answered))
     return {
-        "rate_hz": rate_hz, "measured_s": duration_s, "frames_sent": len(sent_att), "answers": len(got_sp),
+        "rate_hz": rate_hz, "measured_s": duration_s, "frames_sent": len(sent_att), "answered_in_period": len(answered), "late_answers": late,
         "p50_us": percentile(lat_us, 50), "p99_us": percentile(lat_us, 99), "max_us": max(lat_us) if lat_us else None,
         "deadline_misses": misses, "deadline_miss_ratio": misses / max(len(sent_att), 1),
         "echo_p50_us": percentile(echo_us, 50), "echo_p99_us": percentile(echo_us, 99),
