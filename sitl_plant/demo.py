@@ -79,21 +79,25 @@ def truth_summary(truth_csv: Path, mission: str = "circle", after_s: float = 20.
 
 
 class _stdout_to:
-    """Redirect file descriptor 1 (native libraries' stdout) to a file for a block."""
+    """Redirect file descriptors 1 and 2 (a native library's console log) to a file for a block."""
 
     def __init__(self, path: Path) -> None:
         self.path = path
 
     def __enter__(self) -> None:
         sys.stdout.flush()
-        self._saved = os.dup(1)
+        sys.stderr.flush()
+        self._saved = {fd: os.dup(fd) for fd in (1, 2)}
         self._file = open(self.path, "ab")
-        os.dup2(self._file.fileno(), 1)
+        for fd in (1, 2):
+            os.dup2(self._file.fileno(), fd)
 
     def __exit__(self, *exc: object) -> None:
         sys.stdout.flush()
-        os.dup2(self._saved, 1)
-        os.close(self._saved)
+        sys.stderr.flush()
+        for fd, saved in self._saved.items():
+            os.dup2(saved, fd)
+            os.close(saved)
         self._file.close()
 
 
@@ -158,7 +162,7 @@ def run_demo(args: argparse.Namespace) -> dict:
         if not args.companion_arm:
             from sitl_plant.operator import run_operator
 
-            with _stdout_to(out / "operator.log"):  # MAVSDK's native library logs to fd 1
+            with _stdout_to(out / "operator.log"):  # MAVSDK's native library logs to the console
                 result["operator"] = run_operator(f"udpin://127.0.0.1:{gcs_port}", timeout_s=30.0)
         budget = args.duration * (1.5 if args.realtime else 1.0) + 120.0
         try:
