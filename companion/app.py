@@ -14,12 +14,19 @@ always acts on the newest state.
 
 Safety rules:
 - attitude older than ``control.attitude_timeout_s`` (wall clock): wheels commanded to 0,
-  rotor setpoints stop (the autopilot's offboard failsafe takes over), state LINK_LOST;
+  rotor setpoints stop (the autopilot's offboard failsafe takes over), state LINK_LOST; while
+  LINK_LOST the zero wheel command is repeated (so the drives' watchdogs stay fed and the
+  wheels are used again after a re-entry without clearing a latched watchdog error);
 - after a link loss, or when the autopilot leaves OFFBOARD during the mission, the mission
   resumes only on an explicit re-entry: the operator switches OFFBOARD again (seen as a
   transition), or, with ``run.arm``, the companion itself re-arms and re-enters;
 - a drive lost or in error: both wheels commanded to 0, rotors keep holding attitude,
-  reported in the log and the console; ``clear_drive_errors()`` clears and re-arms.
+  reported in the log, the console and the summary (``drive_faults``, ``drive_fault_events``);
+  ``clear_drive_errors()`` (``request_clear_drive_errors()`` from a signal handler: SIGUSR1
+  to cdr-companion) clears and re-arms;
+- at start-up a drive whose only error is WATCHDOG_TIMER_EXPIRED (latched because the
+  previous companion stopped feeding it, e.g. it was killed) is cleared once, automatically;
+  any other error needs the operator's clear request.
 """
 
 from __future__ import annotations
@@ -80,6 +87,13 @@ class LoopStats:
     drive_faults: int = 0
     setpoints_not_sent: int = 0
     max_compute_us: float = 0.0
+    deadline_misses_incl_rx: int = 0
+    """Cycles whose time from the loop's wake-up (select returned) to the end of the cycle,
+    i.e. including parsing everything that arrived (a flood too), exceeded the period."""
+    max_cycle_incl_rx_us: float = 0.0
+    drive_clear_requests: int = 0
+    drive_fault_events: list[dict[str, Any]] = field(default_factory=list)
+    """The first 50 drive-fault reports: autopilot time, lost sides, error bits."""
     transitions: list[tuple[float, str, str]] = field(default_factory=list)
 
     def as_dict(self) -> dict[str, Any]:
@@ -212,6 +226,9 @@ class CompanionApp:
         self._arm_attempted = False
         self._arm_attempts = 0
         self._next_arm_attempt_s = -math.inf
+        self._clear_requested = False
+        self._next_zero_wheels_s = -math.inf
+        self._t_wake = 0.0
         self.log_path = cfg["run"]["log"]
         self.flight_log: FlightLog | None = None
 
@@ -219,6 +236,11 @@ class CompanionApp:
     def request_stop(self) -> None:
         """Ask the loop to stop at the next iteration (signal handlers call this)."""
         self._stop = True
+
+    def request_clear_drive_errors(self) -> None:
+        """Ask the loop to clear the drives' errors at its next iteration (SIGUSR1 calls this;
+        the CAN traffic then happens in the loop, never inside the signal handler)."""
+        self._clear_requested = True
 
     def _transition(self, new: State, why: str = "") -> None:
         if new is self.state:
@@ -287,9 +309,15 @@ class CompanionApp:
         if self.driver is not None:
             self.driver.arm()
             deadline = self.clock() + 3.0
+            cleared_watchdog = False
             while self.clock() < deadline and not self.driver.ready():
                 self.driver.poll()
                 self.companion.service()
+                if not cleared_watchdog and self._only_watchdog_latched():
+                    log.warning("paddle drive watchdog expiry latched before this start "
+                                "(the previous companion stopped feeding it): clearing it once")
+                    self.driver.clear_errors()
+                    cleared_watchdog = True
                 time.sleep(0.005)
             if not self.driver.ready():
                 log.error("paddle drives not ready: lost %s", [s.value for s in self.driver.lost_sides()])
@@ -297,6 +325,14 @@ class CompanionApp:
                     return self._fail()
         self._transition(State.STREAMING, "sending idle setpoints")
         return True
+
+    def _only_watchdog_latched(self) -> bool:
+        """Some drive's heartbeat shows exactly WATCHDOG_TIMER_EXPIRED and no drive shows another error."""
+        from can_paddles.protocol import AxisError
+
+        errs = [self.driver.status(s).axis_error for s in ("left", "right")] if self.driver else []
+        watchdog = int(AxisError.WATCHDOG_TIMER_EXPIRED)
+        return any(e == watchdog for e in errs) and all(e in (0, watchdog) for e in errs)
 
     def _fail(self) -> bool:
         self._exit_code = 2
@@ -320,6 +356,10 @@ class CompanionApp:
         wait_s = min(self.period_s / 2.0, 0.005)
         while not self._stop and self.state is not State.STOPPED:
             conn.wait_readable(wait_s)
+            self._t_wake = self.clock()
+            if self._clear_requested:
+                self._clear_requested = False
+                self.clear_drive_errors()
             msgs = self.companion.service()
             t_rx = self.clock()
             att = None
@@ -347,12 +387,18 @@ class CompanionApp:
         return self._exit_code
 
     def _check_stale(self, now: float) -> None:
+        if self.state is State.LINK_LOST:
+            if self.driver is not None and now >= self._next_zero_wheels_s:
+                self.driver.set_wheel_speeds(0.0, 0.0)  # keep the drives' watchdogs fed with 0
+                self._next_zero_wheels_s = now + 0.05
+            return
         if self._last_att_wall is None or self.state not in (State.STREAMING, State.MISSION):
             return
         if now - self._last_att_wall > self.attitude_timeout_s:
             self.stats.stale_events += 1
             if self.driver is not None:
                 self.driver.set_wheel_speeds(0.0, 0.0)
+                self._next_zero_wheels_s = now + 0.05
             self._await_reentry = True
             self._seen_not_offboard = False
             self._transition(State.LINK_LOST, f"no attitude for {now - self._last_att_wall:.3f} s")
@@ -369,8 +415,15 @@ class CompanionApp:
         if not ok and not self._drive_fault_reported:
             self.stats.drive_faults += 1
             self._drive_fault_reported = True
-            log.error("paddle drive fault: lost %s, errors %s", [s.value for s in d.lost_sides()],
-                      {s: d.status(s).errors for s in ("left", "right")})  # fmt: skip
+            lost = [s.value for s in d.lost_sides()]
+            errors = {s: d.status(s).axis_error for s in ("left", "right")}
+            if len(self.stats.drive_fault_events) < 50:
+                self.stats.drive_fault_events.append({
+                    "autopilot_time_s": self._last_att.time_s if self._last_att else None,
+                    "lost": lost, "axis_error": errors,
+                    "closed_loop": {s: d.status(s).closed_loop for s in ("left", "right")}})  # fmt: skip
+            log.error("paddle drive fault: lost %s, errors %s; both wheels to 0, rotors hold attitude",
+                      lost, {s: hex(e) for s, e in errors.items()})  # fmt: skip
         elif ok and self._drive_fault_reported:
             self._drive_fault_reported = False
             log.info("paddle drives ok again")
@@ -378,7 +431,9 @@ class CompanionApp:
 
     def clear_drive_errors(self) -> None:
         """Operator request: clear the drives' errors (the driver re-arms them)."""
+        self.stats.drive_clear_requests += 1
         if self.driver is not None:
+            log.info("operator request: clearing the paddle drives' errors")
             self.driver.clear_errors()
 
     def _cycle(self, att: AttitudeSample, t_rx: float) -> None:
@@ -494,11 +549,16 @@ class CompanionApp:
 
     def _log(self, att, vs: VehicleState, out: FlightOutput | None, target, t_rx: float,
              t_mission: float | None = None) -> None:  # fmt: skip
-        compute_us = (self.clock() - t_rx) * 1e6
+        now = self.clock()
+        compute_us = (now - t_rx) * 1e6
         miss = compute_us > self.period_s * 1e6
         if miss:
             self.stats.deadline_misses += 1
         self.stats.max_compute_us = max(self.stats.max_compute_us, compute_us)
+        with_rx_us = (now - min(self._t_wake, t_rx)) * 1e6
+        if with_rx_us > self.period_s * 1e6:
+            self.stats.deadline_misses_incl_rx += 1
+        self.stats.max_cycle_incl_rx_us = max(self.stats.max_cycle_incl_rx_us, with_rx_us)
         if self.flight_log is None:
             return
         row: dict[str, Any] = {

@@ -2,7 +2,10 @@
 
 Configuration: the embedded default (runs the SITL demo), ``--config FILE``, then
 ``--set SECTION.KEY=VALUE`` overrides and the convenience flags below. SIGINT/SIGTERM stop
-the loop cleanly: wheels to zero, drives to IDLE, the flight log closed complete.
+the loop cleanly: wheels to zero, drives to IDLE, the flight log closed complete. SIGUSR1 is
+the operator's "clear drive errors" request: the loop sends Clear_Errors to both paddle
+drives at its next iteration, and the driver re-arms them into closed loop
+(``kill -USR1 <pid>``).
 """
 
 from __future__ import annotations
@@ -73,7 +76,12 @@ def main(argv: list[str] | None = None) -> int:
         logging.getLogger("cdr.companion").info("signal %d: stopping", signum)
         app.request_stop()
 
+    def on_clear(signum, _frame):
+        logging.getLogger("cdr.companion").info("signal %d: clear drive errors requested", signum)
+        app.request_clear_drive_errors()
+
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    old[signal.SIGUSR1] = signal.signal(signal.SIGUSR1, on_clear)
     try:
         code = app.run()
     except OSError as e:

@@ -119,6 +119,10 @@ class MavConnection:
             signing.arm_transmitter(self.mav)
         self._parser = self._new_parser()
         self._last_seq: dict[tuple[int, int], int] = {}
+        self.tx_muted = False
+        """Fault injection (``sitl_plant.faults``): while True, :meth:`send` drops every
+        message (counted in ``tx_muted_messages``); receiving goes on."""
+        self.tx_muted_messages = 0
 
     def _new_parser(self) -> mavlink.MAVLink:
         parser = mavlink.MAVLink(None)
@@ -142,6 +146,9 @@ class MavConnection:
 
     def send(self, msg: MavMessage) -> None:
         """Pack and write one message (our sysid/compid, next sequence number; signed if configured)."""
+        if self.tx_muted:
+            self.tx_muted_messages += 1
+            return
         if self.signing is not None:
             self.signing.before_send(self.mav)
         self.mav.send(msg)
@@ -149,14 +156,27 @@ class MavConnection:
     def poll(self) -> list[MavMessage]:
         """All messages received since the last call that pass the filter."""
         accepted: list[MavMessage] = []
-        for chunk in self.transport.read():
-            self.counters.bytes_received += len(chunk)
-            self._parse_chunk(chunk, accepted)
-            if self.transport.is_datagram and self._parser.buf_len() > 0:
-                # A datagram carries whole frames; leftovers are a truncated frame.
-                self.counters.truncated += 1
-                self._parser = self._new_parser()
+        read_datagrams = getattr(self.transport, "read_datagrams", None)
+        if read_datagrams is None:
+            for chunk in self.transport.read():
+                self._poll_chunk(chunk, accepted)
+            return accepted
+        # UDP: the reply address follows only a datagram that carried an accepted message
+        # (see UdpTransport), never a foreign or malformed one.
+        for chunk, addr in read_datagrams():
+            n = len(accepted)
+            self._poll_chunk(chunk, accepted)
+            if len(accepted) > n:
+                self.transport.accept_peer(addr)  # type: ignore[attr-defined]
         return accepted
+
+    def _poll_chunk(self, chunk: bytes, accepted: list[MavMessage]) -> None:
+        self.counters.bytes_received += len(chunk)
+        self._parse_chunk(chunk, accepted)
+        if self.transport.is_datagram and self._parser.buf_len() > 0:
+            # A datagram carries whole frames; leftovers are a truncated frame.
+            self.counters.truncated += 1
+            self._parser = self._new_parser()
 
     def wait_readable(self, timeout_s: float) -> bool:
         """Block up to ``timeout_s`` until the transport has data (select)."""

@@ -2,7 +2,7 @@
 
 Link strings follow MAVSDK's forms::
 
-    udpin://127.0.0.1:14540      listen on a UDP port, reply to the last sender
+    udpin://127.0.0.1:14540      listen on a UDP port, reply to the last accepted peer
     udpout://127.0.0.1:14580     send to a UDP port (local port ephemeral)
     tcpout://127.0.0.1:5760      TCP client
     tcpin://127.0.0.1:5760       TCP server (accepts any number of clients)
@@ -105,10 +105,17 @@ class Transport(Protocol):
 
 
 class UdpTransport:
-    """UDP socket bound to ``bind``; sends to ``remote`` and then to whoever last sent to us.
+    """UDP socket bound to ``bind``; sends to ``remote``, then to the partner once one is heard.
 
     This is how PX4's UDP MAVLink instances behave: a configured remote port,
     replaced by the address of the partner once one is heard.
+
+    Who counts as the partner: :meth:`read` (raw bytes, no MAVLink knowledge) follows
+    whoever sent last. :class:`~mavlink_bridge.connection.MavConnection` uses
+    :meth:`read_datagrams` instead, which never moves ``remote`` by itself, and calls
+    :meth:`accept_peer` only for a datagram that carried at least one message its filters
+    accepted (right source sysid/compid, valid signature when required). So a flood of
+    foreign, forged or garbage datagrams cannot hijack the reply address (issue 7).
     """
 
     is_datagram = True
@@ -129,20 +136,31 @@ class UdpTransport:
 
     def read(self) -> list[bytes]:
         chunks: list[bytes] = []
+        for data, addr in self.read_datagrams():
+            self.accept_peer(addr)
+            chunks.append(data)
+        return chunks
+
+    def read_datagrams(self) -> list[tuple[bytes, tuple[str, int]]]:
+        """Datagrams waiting, with their source address; ``remote`` is left unchanged."""
+        out: list[tuple[bytes, tuple[str, int]]] = []
         errors = 0
         while True:
             try:
                 data, addr = self._sock.recvfrom(_READ_CHUNK_BYTES)
             except (BlockingIOError, InterruptedError):
-                return chunks
+                return out
             except OSError:  # ICMP port unreachable from an earlier send: consumed, go on
                 errors += 1
                 if errors > 8:
-                    return chunks
+                    return out
                 continue
-            if self._follow_sender:
-                self.remote = addr
-            chunks.append(data)
+            out.append((data, addr))
+
+    def accept_peer(self, addr: tuple[str, int]) -> None:
+        """Reply to ``addr`` from now on (when following the sender)."""
+        if self._follow_sender:
+            self.remote = addr
 
     def write(self, data: bytes) -> None:
         if self.remote is None:

@@ -126,6 +126,7 @@ def run_demo(args: argparse.Namespace) -> dict:
         "--summary-json", str(plant_json), "--px4-version", args.px4_version,
         "--duration", str(args.duration + 30.0),
     ]  # fmt: skip
+    plant_cmd += list(getattr(args, "plant_arg", None) or [])
     if not args.realtime:
         plant_cmd.append("--lockstep")
     serial_path = None
@@ -221,6 +222,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="no MAVSDK operator: the companion arms and enters OFFBOARD itself (--arm)")
     ap.add_argument("--companion-set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="extra cdr-companion --set override (repeatable)")
+    ap.add_argument("--plant-arg", action="append", default=[], metavar="ARG",
+                    help="extra cdr-plant argument, repeatable (e.g. --plant-arg=--fault=mavlink-silence@8:3)")
     a = ap.parse_args(argv)
     if a.px4_version is None:
         a.px4_version = "1.14.0" if a.profile == "actuator-set" else "1.13.3"

@@ -28,6 +28,7 @@ from can_paddles.bus import BusConfig, RemoteCanServer, open_bus, parse_host_por
 from can_paddles.emulated import EmulatedDriveConfig, EmulatedDrivePair
 from companion.position import circle_reference
 from sitl_plant.disturbance import CHANNELS, DisturbanceSpec
+from sitl_plant.faults import FaultSpecError, parse_fault
 from sitl_plant.px4 import Px4StandIn, Px4StandInConfig, UdpEndpointConfig
 from sitl_plant.world import SitlWorld, WorldConfig
 
@@ -50,6 +51,13 @@ def _disturbance(text: str) -> DisturbanceSpec:
     except ValueError as e:
         raise argparse.ArgumentTypeError(f"{text!r}: {e}; form CHANNEL:MEAN[,VAR[,T,STEP]], "
                                          f"channels {', '.join(CHANNELS)}") from None  # fmt: skip
+
+
+def _fault(text: str):
+    try:
+        return parse_fault(text)
+    except FaultSpecError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _version(text: str) -> tuple[int, int, int]:
@@ -85,6 +93,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--truth-log", type=Path, help="CSV of the true state, applied outputs, disturbances")
     ap.add_argument("--bind", default="127.0.0.1", help="address every server binds (explicit!)")
     ap.add_argument("--summary-json", type=Path)
+    ap.add_argument("--fault", type=_fault, action="append", default=[], metavar="KIND@T[:DURATION][:ARG]",
+                    help="inject a fault at physics time T (repeatable): mavlink-silence@T:D, "
+                         "drive-watchdog@T:SIDE, drive-error@T:SIDE:CODE, drive-silent@T:D:SIDE "
+                         "(see sitl_plant/faults.py)")  # fmt: skip
     g = ap.add_argument_group("autopilot stand-in")
     g.add_argument("--no-autopilot", action="store_true", help="no stand-in (a real PX4 is on the bench)")
     g.add_argument("--mavlink-udp", default="14580:14540", metavar="LOCAL:REMOTE",
@@ -155,15 +167,22 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as e:
         print(f"cdr-plant: {e}", file=sys.stderr)
         return 2
-    world = SitlWorld(
-        WorldConfig(
-            physics_hz=a.physics_rate, lockstep=a.lockstep, lockstep_timeout_s=a.lockstep_timeout,
-            seed=a.seed, disturbance=dist, x0_m=start[0], y0_m=start[1], yaw0_rad=start[2],
-            gear_ratio=a.gear_ratio, truth_log=a.truth_log,
-            io_every_steps=max(1, round(a.physics_rate / a.control_rate)) if a.lockstep else 1,
-        ),
-        standin, drives,
-    )  # fmt: skip
+    try:
+        world = SitlWorld(
+            WorldConfig(
+                physics_hz=a.physics_rate, lockstep=a.lockstep, lockstep_timeout_s=a.lockstep_timeout,
+                seed=a.seed, disturbance=dist, x0_m=start[0], y0_m=start[1], yaw0_rad=start[2],
+                gear_ratio=a.gear_ratio, truth_log=a.truth_log,
+                io_every_steps=max(1, round(a.physics_rate / a.control_rate)) if a.lockstep else 1,
+                faults=tuple(a.fault),
+            ),
+            standin, drives,
+        )  # fmt: skip
+    except ValueError as e:
+        print(f"cdr-plant: {e}", file=sys.stderr)
+        if standin is not None:
+            standin.close()
+        return 2
     stop = False
 
     def on_signal(signum, _frame):
@@ -188,6 +207,7 @@ def main(argv: list[str] | None = None) -> int:
             "physics_time_s": world.physics_t_s, "sim_time_s": world.t_s, "wall_time_s": wall,
             "epoch_s": world.epoch_s, "world": world.counters.__dict__,
             "physics_wall_s": (time.monotonic() - world.epoch_wall_s) if world.epoch_wall_s else None,
+            "faults": world.faults.report(),
         }  # fmt: skip
         if standin is not None:
             summary["standin"] = standin.counters.__dict__

@@ -41,6 +41,7 @@ from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.disturbance import Disturbance, DisturbanceSpec
 from sitl_plant.dynamics import WaterSurfacePlant, initial_state
+from sitl_plant.faults import FaultInjector, FaultSpec
 from sitl_plant.px4 import ActuatorRequest, Px4StandIn, VehicleTelemetry
 
 TWO_PI = 2.0 * math.pi
@@ -52,7 +53,12 @@ TRUTH_COLUMNS = (
     "cmd_w1", "cmd_w2", "cmd_w3", "cmd_w4", "cmd_wl", "cmd_wr",
     "d_surge", "d_sway", "d_heave", "d_roll", "d_pitch", "d_yaw",
     "armed", "offboard", "failsafe",
+    "sp_age_s", "faults", "drive_cl_l", "drive_cl_r", "drive_err_l", "drive_err_r",
 )  # fmt: skip
+"""Truth-log columns. ``cmd_*`` are the commands the plant applies (rad/s). ``sp_age_s``: the
+stand-in time since the last accepted setpoint (s; nan before the first). ``faults``: bitmask
+of the active injected faults (``sitl_plant.faults.FAULT_BITS``). ``drive_cl_*``: 1 while that
+emulated drive is in closed loop; ``drive_err_*``: its active axis-error bits."""
 
 
 @dataclass(frozen=True)
@@ -79,6 +85,8 @@ class WorldConfig:
     companion_endpoints: tuple[str, ...] = ("onboard", "serial", "tcp")
     """Stand-in endpoints the companion may be on: lockstep follows the ATTITUDE sent there
     (never the GCS link's, whose streams run on their own schedule)."""
+    faults: tuple[FaultSpec, ...] = ()
+    """Injected faults (``sitl_plant.faults``), at physics times."""
 
 
 @dataclass
@@ -139,6 +147,7 @@ class SitlWorld:
         self._last_dist = [0.0] * 6
         self._request: ActuatorRequest | None = None
         self._wall0: float | None = None
+        self.faults = FaultInjector(config.faults, standin, drives, config.companion_endpoints)
 
     # --- telemetry ------------------------------------------------------------------------
     def _make_telemetry(self) -> VehicleTelemetry:
@@ -198,6 +207,8 @@ class SitlWorld:
     def step(self) -> None:
         """One physics step of the world (see the module docstring)."""
         t = self.t_s
+        if self.faults.specs:
+            self.faults.update(self.physics_t_s, self.physics_running)
         if self._step_index % self.config.io_every_steps:
             # Between I/O instants (lockstep): physics only, commands held.
             if self.physics_running:
@@ -219,11 +230,15 @@ class SitlWorld:
             # Counts before the ATTITUDE goes out: a fast companion may answer before we look.
             before = (self.standin.setpoints_received, self._can_counts())
             sent = self.standin.transmit()
+            for name in self.faults.muted_endpoints:
+                sent.pop(name, None)  # muted by a mavlink-silence fault: nothing went out there
         elif self.drives is not None:
             self.drives.step(t)
         if self.config.lockstep and any(ATTITUDE_ID in ids for name, ids in sent.items()
                                         if name in self.config.companion_endpoints):
             self._lockstep_wait(t, *before)
+        if self.faults.specs:
+            self.faults.observe(self.physics_t_s, self._request)
         rotors = self._rotor_commands(self._request)
         wheels = self._wheel_commands()
         if not all(math.isfinite(x) for x in rotors + wheels):
@@ -241,10 +256,14 @@ class SitlWorld:
         self._last_dist = dist
         if self._truth is not None and self.counters.physics_steps % self.config.truth_log_every == 0:
             req = self._request
+            last_sp = req.last_setpoint_t_s if req is not None else None
+            drv = self._drive_columns()
             self._truth.row([self.physics_t_s, *s0, *self.plant.commands, *dist,
                              float(bool(req and req.armed)),
                              float(bool(req and req.mode == OFFBOARD)),
-                             float(bool(req and req.failsafe_active))])  # fmt: skip
+                             float(bool(req and req.failsafe_active)),
+                             self.t_s - last_sp if last_sp is not None else math.nan,
+                             float(self.faults.active_mask), *drv])  # fmt: skip
         self.plant.step(self.h, dist)
         self.counters.physics_steps += 1
         self.physics_t_s = self.counters.physics_steps * self.h
@@ -253,6 +272,13 @@ class SitlWorld:
             s = self.plant.state
             self.drives.set_measured_velocity("left", s[16] * g / TWO_PI)
             self.drives.set_measured_velocity("right", s[17] * g / TWO_PI)
+
+    def _drive_columns(self) -> list[float]:
+        if self.drives is None:
+            return [math.nan] * 4
+        left, right = self.drives.left, self.drives.right
+        return [float(left.closed_loop), float(right.closed_loop),
+                float(int(left.active_errors)), float(int(right.active_errors))]  # fmt: skip
 
     def _lockstep_wait(self, t: float, mav_before: int, can_before: list[int]) -> None:
         """Wait (bounded) until the setpoint and wheel counters pass the values they had
@@ -308,7 +334,7 @@ class SitlWorld:
         now = time.monotonic()
         if self._wall0 is None:
             self._wall0 = now - self.t_s
-        if self.config.lockstep and (self._mav_engaged or self._can_engaged):
+        if self.config.lockstep and (self._mav_engaged or self._can_engaged) and not self.faults.silenced:
             self._wall0 = now - self.t_s  # re-anchor: never sprint to catch up later
             return
         ahead = self._wall0 + self.t_s - now

@@ -1,0 +1,508 @@
+"""Issue 7, faults and load: link loss, drive faults, a killed companion, a foreign flood.
+
+Every SITL claim is judged from the plant's side: its truth log (applied commands, failsafe,
+setpoint age, drive state, active faults) and its fault report (``PLANT_SUMMARY.faults``).
+Measured numbers are printed (``pytest -s``) and summarised in docs/robustness.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import re
+import signal
+import socket
+import subprocess
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.position import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD
+from mavlink_bridge.companion import Companion, CompanionConfig
+from mavlink_bridge.connection import MavConnection, SourceFilter
+from mavlink_bridge.links import UdpTransport
+from sitl_plant.demo import REPO, _bin, _read_tagged, _terminate, free_udp_port, run_demo
+from sitl_plant.faults import FAULT_BITS, FaultSpecError, parse_fault
+
+ATTITUDE_TIMEOUT_S = 0.1   # companion default (control.attitude_timeout_s)
+PERIOD_S = 1.0 / 250.0     # control period
+COM_OF_LOSS_T = 1.0        # cdr-plant default
+
+
+# --- unit: fault specs and the UDP peer lock ---------------------------------------------------
+
+def test_fault_specs_parse_and_reject():
+    f = parse_fault("mavlink-silence@8:3")
+    assert (f.kind, f.t_s, f.duration_s) == ("mavlink-silence", 8.0, 3.0)
+    f = parse_fault("drive-error@2.5:right:DRV_FAULT")
+    assert (f.side, f.code) == ("right", 0x20)
+    assert parse_fault("drive-error@1:left:0x40").code == 0x40
+    assert parse_fault("drive-watchdog@1:left").code == 0x1000000
+    f = parse_fault("drive-silent@4:1.5:left")
+    assert (f.t_s, f.duration_s, f.side) == (4.0, 1.5, "left")
+    for bad in ("nope@1", "mavlink-silence@1", "drive-watchdog@1:middle", "drive-error@1:left:0",
+                "drive-error@1:left:BOGUS", "drive-silent@-1:1:left", "mavlink-silence@x:1"):
+        with pytest.raises(FaultSpecError):
+            parse_fault(bad)
+
+
+def _udp_pair():
+    """A companion-like udpin connection (filter: autopilot 1/1) and an autopilot socket."""
+    comp = MavConnection(UdpTransport(("127.0.0.1", 0)), 1, 191, SourceFilter(1, 1))
+    port = comp.transport.local_address[1]
+    ap = MavConnection(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port)), 1, 1)
+    return comp, ap, port
+
+
+def _recv(conn: MavConnection, wait_s: float = 0.3) -> list:
+    deadline = time.monotonic() + wait_s
+    out: list = []
+    while time.monotonic() < deadline:
+        conn.wait_readable(0.02)
+        out += conn.poll()
+    return out
+
+
+def test_udp_replies_stay_with_the_accepted_autopilot_under_a_foreign_flood():
+    comp, ap, port = _udp_pair()
+    foreign = MavConnection(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port)), 42, 1)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        ap.send(ap.mav.heartbeat_encode(2, 12, 0, 0, 4))
+        assert len(_recv(comp)) == 1
+        assert comp.transport.remote == ap.transport.local_address
+        for _ in range(200):  # valid frames from another system, then garbage, then a forged 1/1 frame
+            foreign.send(foreign.mav.heartbeat_encode(2, 12, 0, 0, 4))
+        junk.sendto(b"\xfd\x09garbage", ("127.0.0.1", port))
+        assert _recv(comp) == []
+        assert comp.counters.foreign_source == 200
+        assert comp.transport.remote == ap.transport.local_address
+        comp.send(comp.mav.heartbeat_encode(18, 8, 0, 0, 4))
+        assert [m.get_type() for m in _recv(ap)] == ["HEARTBEAT"]
+        assert _recv(foreign, 0.1) == []
+        # a peer whose datagram carries an accepted message is followed (PX4-style re-binding)
+        ap2 = MavConnection(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port)), 1, 1)
+        ap2.send(ap2.mav.heartbeat_encode(2, 12, 0, 0, 4))
+        assert len(_recv(comp)) == 1 and comp.transport.remote == ap2.transport.local_address
+        ap2.close()
+    finally:
+        for c in (comp, ap, foreign):
+            c.close()
+        junk.close()
+
+
+def test_standin_side_udp_is_not_redirected_by_garbage():
+    """Without a source filter (the stand-in) every well-formed message is accepted, but a
+    datagram that parses to nothing no longer moves the reply address."""
+    server = MavConnection(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", 9)), 1, 1)
+    port = server.transport.local_address[1]
+    client = MavConnection(UdpTransport(("127.0.0.1", 0), ("127.0.0.1", port)), 1, 191)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        client.send(client.mav.heartbeat_encode(18, 8, 0, 0, 4))
+        assert len(_recv(server)) == 1 and server.transport.remote == client.transport.local_address
+        junk.sendto(b"\x00" * 40, ("127.0.0.1", port))
+        assert _recv(server) == [] and server.transport.remote == client.transport.local_address
+    finally:
+        server.close()
+        client.close()
+        junk.close()
+
+
+# --- the SITL rig --------------------------------------------------------------------------
+
+class Rig:
+    """cdr-plant + cdr-companion as processes, with a pymavlink operator on the GCS link."""
+
+    def __init__(self, out: Path, lockstep: bool, faults=(), plant_duration_s: float = 60.0) -> None:
+        self.out = out
+        out.mkdir(parents=True, exist_ok=True)
+        self.truth = out / "truth.csv"
+        self.companion_port, self.gcs_port = free_udp_port(), free_udp_port()
+        cmd = _bin("cdr-plant") + [
+            "--can-server", "127.0.0.1:0", "--mavlink-udp", f"0:{self.companion_port}",
+            "--gcs-udp", f"0:{self.gcs_port}", "--truth-log", str(self.truth),
+            "--summary-json", str(out / "plant_summary.json"), "--duration", str(plant_duration_s),
+        ] + [f"--fault={f}" for f in faults] + (["--lockstep"] if lockstep else [])  # fmt: skip
+        self.plant = subprocess.Popen(cmd, stdout=open(out / "plant.out", "w"), stderr=open(out / "plant.log", "w"),
+                                      cwd=REPO)  # fmt: skip
+        self.companions: list[subprocess.Popen] = []
+        self.operator: Companion | None = None
+        deadline = time.monotonic() + 20.0
+        self.ready = None
+        while self.ready is None and time.monotonic() < deadline and self.plant.poll() is None:
+            time.sleep(0.05)
+            self.ready = _read_tagged(out / "plant.out", "READY")
+        assert self.ready is not None, (out / "plant.log").read_text()
+
+    def start_companion(self, tag: str, arm: bool, mission: str = "circle", duration_s: float = 60.0,
+                        extra: tuple[str, ...] = ()) -> subprocess.Popen:  # fmt: skip
+        cmd = _bin("cdr-companion") + [
+            "--mavlink", f"udpin://127.0.0.1:{self.companion_port}", "--can", f"remote:{self.ready['can_url']}",
+            "--mission", mission, "--duration", str(duration_s), "--log", str(self.out / f"flight-{tag}.csv"),
+            "--summary-json", str(self.out / f"companion-{tag}.json"), *extra,
+        ] + (["--arm"] if arm else [])  # fmt: skip
+        p = subprocess.Popen(cmd, stdout=open(self.out / f"companion-{tag}.out", "w"),
+                             stderr=open(self.out / f"companion-{tag}.log", "w"), cwd=REPO)  # fmt: skip
+        self.companions.append(p)
+        return p
+
+    def op(self) -> Companion:
+        if self.operator is None:
+            self.operator = Companion(CompanionConfig(link=f"udpin://127.0.0.1:{self.gcs_port}", own_sysid=255,
+                                                      own_compid=190, command_ack_timeout_s=1.0))  # fmt: skip
+            assert self.operator.wait_heartbeat(10.0)
+        return self.operator
+
+    def operator_offboard(self, arm: bool = True, timeout_s: float = 20.0) -> None:
+        """Arm (optionally) and switch OFFBOARD, retried until the stand-in confirms it."""
+        op = self.op()
+        deadline = time.monotonic() + timeout_s
+        if arm:
+            while not op.arm().ok:
+                assert time.monotonic() < deadline, "operator could not arm"
+        while not op.set_offboard().ok:
+            assert time.monotonic() < deadline, "operator could not switch OFFBOARD"
+            time.sleep(0.2)
+
+    def physics_time(self) -> float:
+        try:
+            with open(self.truth, "rb") as f:
+                f.seek(0, os.SEEK_END)
+                f.seek(max(0, f.tell() - 2000))
+                lines = f.read().decode(errors="replace").splitlines()
+            return float(lines[-2].split(",", 1)[0]) if len(lines) >= 2 else -1.0
+        except (OSError, ValueError, IndexError):
+            return -1.0
+
+    def wait_physics(self, t_s: float, timeout_s: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while self.physics_time() < t_s:
+            assert time.monotonic() < deadline, f"physics did not reach {t_s} s"
+            assert self.plant.poll() is None, (self.out / "plant.log").read_text()[-2000:]
+            if self.operator is not None:
+                self.operator.service()
+            time.sleep(0.02)
+
+    def close(self) -> dict:
+        for p in self.companions:
+            _terminate(p)
+        _terminate(self.plant)
+        if self.operator is not None:
+            self.operator.close()
+        return json.loads((self.out / "plant_summary.json").read_text())
+
+    def companion_summary(self, tag: str) -> dict:
+        return json.loads((self.out / f"companion-{tag}.json").read_text())
+
+
+def truth(path: Path) -> np.ndarray:
+    d = np.genfromtxt(path, delimiter=",", names=True)
+    assert d.size > 100
+    return d
+
+
+def attitude_kept(d: np.ndarray, mask=None) -> tuple[bool, float, float]:
+    m = np.ones(len(d), bool) if mask is None else mask
+    roll, pitch = d["roll"][m], d["pitch"][m]
+    ok = bool(np.all((roll >= ROLL_LIMITS_RAD[0]) & (roll <= ROLL_LIMITS_RAD[1])
+                     & (pitch >= PITCH_LIMITS_RAD[0]) & (pitch <= PITCH_LIMITS_RAD[1])))  # fmt: skip
+    return ok, float(np.max(np.abs(roll))), float(np.min(pitch))
+
+
+def rotor_cmds(d: np.ndarray) -> np.ndarray:
+    return np.stack([d[f"cmd_w{i}"] for i in range(1, 5)], axis=1)
+
+
+def _silence_checks(d: np.ndarray, fault: dict) -> dict:
+    """Plant-side numbers of one mavlink-silence fault (see test docstrings)."""
+    t = d["t_s"]
+    t0, t1 = fault["started_s"], fault["ended_s"]
+    stop_wheels_s = fault["wheels_zero_at_s"] - t0
+    late_setpoints = [x for x in fault["setpoint_times_s"] if x > t0 + ATTITUDE_TIMEOUT_S + PERIOD_S]
+    fs_row = np.argmax((d["failsafe"] > 0) & (t >= t0))
+    assert d["failsafe"][fs_row] > 0, "the offboard failsafe never engaged"
+    # stand-in time since the last setpoint when the failsafe engaged (= its loss delay)
+    failsafe_delay_s = float(d["sp_age_s"][fs_row])
+    return dict(stop_wheels_after_silence_s=stop_wheels_s, late_setpoints=late_setpoints,
+                failsafe_after_last_setpoint_s=failsafe_delay_s, failsafe_at_s=float(t[fs_row]),
+                t0=t0, t1=t1)  # fmt: skip
+
+
+# --- link loss -----------------------------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_link_loss_stops_wheels_and_setpoints_and_needs_the_operator_to_reenter(tmp_path, lockstep):
+    """Silence 3 s from t = 4 s. The companion (no --arm; the operator flies it) must zero both
+    wheels within two control periods after its 0.1 s attitude timeout, send no setpoint
+    during the rest of the silence, the stand-in's failsafe must engage COM_OF_LOSS_T after
+    the last setpoint, and the companion must not fly again until the operator switches
+    OFFBOARD again (at t = 9 s, 2 s after the link came back)."""
+    rig = Rig(tmp_path, lockstep, faults=["mavlink-silence@4:3"], plant_duration_s=40.0)
+    try:
+        rig.start_companion("a", arm=False, duration_s=30.0)
+        rig.operator_offboard()
+        rig.wait_physics(9.0)
+        reentry_t = rig.physics_time()
+        rig.operator_offboard(arm=False)
+        rig.wait_physics(12.0)
+    finally:
+        plant = rig.close()
+    d = truth(rig.truth)
+    t = d["t_s"]
+    fault = plant["faults"]["faults"][0]
+    c = _silence_checks(d, fault)
+    print(f"\nlink loss ({'lockstep' if lockstep else 'real time'}): wheels 0 after "
+          f"{c['stop_wheels_after_silence_s']:.3f} s of silence; failsafe {c['failsafe_after_last_setpoint_s']:.3f} s "
+          f"after the last setpoint; setpoints during the silence {fault['setpoints_during']} "
+          f"(after the timeout {len(c['late_setpoints'])}); re-entry requested at {reentry_t:.2f} s")
+    assert c["stop_wheels_after_silence_s"] <= ATTITUDE_TIMEOUT_S + 2 * PERIOD_S
+    assert c["late_setpoints"] == []
+    assert COM_OF_LOSS_T <= c["failsafe_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
+    # wheels stay at 0 for the whole silence and until the re-entry
+    hold = (t >= fault["wheels_zero_at_s"]) & (t < reentry_t)
+    assert np.all(d["cmd_wl"][hold] == 0.0) and np.all(d["cmd_wr"][hold] == 0.0)
+    # no flying between the failsafe and the operator's switch: not OFFBOARD, rotors at the safe 0
+    idle = (t >= c["failsafe_at_s"]) & (t < reentry_t)
+    assert idle.sum() > 100
+    assert np.all(d["offboard"][idle] == 0) and np.all(rotor_cmds(d)[idle] == 0.0)
+    # link back: the companion streams idle setpoints (setpoint age ~0) but does not fly
+    back = (t > c["t1"] + 0.1) & (t < reentry_t)
+    assert np.all(d["sp_age_s"][back] < 0.05)
+    # after the operator's switch it flies again
+    after = t > reentry_t + 1.0
+    assert np.all(d["offboard"][after] == 1) and np.all(rotor_cmds(d)[after].max(axis=1) > 100.0)
+    assert np.any(d["cmd_wl"][after] != 0.0)
+    assert np.all(np.isfinite(rotor_cmds(d)))
+    assert plant["world"]["non_finite_commands"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_link_loss_realtime_with_arm_reenters_only_after_the_link_is_back(tmp_path):
+    """run_demo (real time, the companion arms itself) with the silence passed through
+    --plant-arg: the same plant-side numbers; the re-entry comes from --arm, at least 0.5 s
+    of idle streaming after the link is back."""
+    args = argparse.Namespace(realtime=True, serial=False, duration=9.0, mission="circle",
+                              profile="actuator-legacy", px4_version="1.13.3", seed=0, out=str(tmp_path),
+                              summary_json=None, companion_arm=True, companion_set=[],
+                              plant_arg=["--fault=mavlink-silence@3:2"])  # fmt: skip
+    s = run_demo(args)
+    plant = json.loads((tmp_path / "plant_summary.json").read_text())
+    comp = json.loads((tmp_path / "companion_summary.json").read_text())
+    d = truth(tmp_path / "truth.csv")
+    t = d["t_s"]
+    fault = plant["faults"]["faults"][0]
+    c = _silence_checks(d, fault)
+    back = np.argmax((t > c["failsafe_at_s"]) & (d["offboard"] == 1))
+    print(f"\nlink loss (real time, --arm): wheels 0 after {c['stop_wheels_after_silence_s']:.3f} s; failsafe "
+          f"{c['failsafe_after_last_setpoint_s']:.3f} s after the last setpoint; OFFBOARD again at {t[back]:.2f} s "
+          f"(link back at {c['t1']:.2f} s); deadline misses {s['deadline_miss_ratio']:.4f}")  # fmt: skip
+    assert c["stop_wheels_after_silence_s"] <= ATTITUDE_TIMEOUT_S + 2 * PERIOD_S
+    assert c["late_setpoints"] == []
+    assert COM_OF_LOSS_T <= c["failsafe_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
+    assert d["offboard"][back] == 1 and t[back] >= c["t1"] + 0.5
+    assert comp["stale_events"] == 1 and comp["state"] == "stopped"
+    assert s["deadline_miss_ratio"] < 0.01
+
+
+# --- drive faults --------------------------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_drive_faults_stop_both_wheels_hold_attitude_and_clear_on_sigusr1(tmp_path, lockstep):
+    """Watchdog expiry (left, t = 3 s), an error code (right, DRV_FAULT, t = 6 s), a drive
+    silent for 2 s (left, t = 9 s). Each time both wheels go to 0 while the rotors keep
+    roll and pitch inside their limits; SIGUSR1 (the operator's clear) at 4.5 s and 7.5 s
+    brings the drive back to closed loop and the wheels are used again; the silent drive
+    comes back by itself. Reported: three drive faults, two clear requests."""
+    faults = ["drive-watchdog@3:left", "drive-error@6:right:DRV_FAULT", "drive-silent@9:2:left"]
+    rig = Rig(tmp_path, lockstep, faults=faults, plant_duration_s=40.0)
+    try:
+        comp = rig.start_companion("a", arm=True, duration_s=13.0)
+        clears = []
+        for t_clear in (4.5, 7.5):
+            rig.wait_physics(t_clear)
+            clears.append(rig.physics_time())
+            comp.send_signal(signal.SIGUSR1)
+        comp.wait(60)
+    finally:
+        plant = rig.close()
+    s = rig.companion_summary("a")
+    d = truth(rig.truth)
+    t = d["t_s"]
+    reps = plant["faults"]["faults"]
+    both_zero = (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0)
+    lines = []
+    windows = [(reps[0]["started_s"], clears[0]), (reps[1]["started_s"], clears[1]),
+               (reps[2]["started_s"], reps[2]["ended_s"])]  # fmt: skip
+    for (t0, t_end), rep in zip(windows, reps):
+        stop = rep["wheels_zero_at_s"] - t0
+        # both wheels 0 from the stop until the clear (or the drive is back), then used again
+        held = (t >= rep["wheels_zero_at_s"]) & (t < t_end)
+        assert np.all(both_zero[held]), rep["fault"]
+        k = np.argmax((t > t_end) & ~both_zero)
+        assert t[k] > t_end and not both_zero[k], rep["fault"]
+        ok, max_roll, min_pitch = attitude_kept(d, (t >= t0) & (t < t[k]))
+        lines.append(f"{rep['fault']}: both wheels 0 after {stop:.3f} s, wheels used again {t[k] - t_end:.3f} s "
+                     f"after the clear/return; |roll| <= {max_roll:.3f}, pitch >= {min_pitch:.3f} rad")
+        assert ok, lines[-1]
+        # error codes arrive with the next heartbeat (0.1 s); a silent drive is "lost" after the
+        # driver's lost_timeout_s = 0.5 s of *wall* time (in lockstep physics may run faster)
+        assert stop <= (rep["duration_s"] if rep["kind"] == "drive-silent" else 0.25), lines[-1]
+    # the faulted drive back in closed loop without errors after each clear
+    for side, t_clear in (("l", clears[0]), ("r", clears[1])):
+        after = (t > t_clear + 0.5) & (t < t_clear + 1.0)
+        assert np.all(d[f"drive_cl_{side}"][after] == 1) and np.all(d[f"drive_err_{side}"][after] == 0)
+    print(f"\ndrive faults ({'lockstep' if lockstep else 'real time'}):\n  " + "\n  ".join(lines))
+    assert s["drive_faults"] == 3 and s["drive_clear_requests"] == 2
+    errs = [e["axis_error"] for e in s["drive_fault_events"]]
+    assert errs[0]["left"] == 0x1000000 and errs[1]["right"] & 0x20
+    assert "left" in s["drive_fault_events"][2]["lost"]
+    assert s["state"] == "stopped" and s["mission_cycles"] >= 0.97 * 13 * 250
+    ok, _, _ = attitude_kept(d, t < 13.0)
+    assert ok
+    assert d["faults"].max() >= FAULT_BITS["drive-silent"]
+
+
+# --- companion killed and restarted --------------------------------------------------------
+
+@pytest.mark.slow
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
+def test_companion_sigkill_and_restart(tmp_path, lockstep):
+    """SIGKILL at t = 4 s, restart 1.5 s (wall) later with --arm. The plant applies the last
+    rotor command at most COM_OF_LOSS_T (+ one control period) after the last setpoint, then
+    the safe zeros; nothing non-finite ever; the new companion clears the latched watchdog
+    expiry of the drives, reconnects and flies again."""
+    rig = Rig(tmp_path, lockstep, plant_duration_s=40.0)
+    try:
+        first = rig.start_companion("a", arm=True, duration_s=30.0)
+        rig.wait_physics(4.0)
+        first.send_signal(signal.SIGKILL)
+        first.wait(10)
+        time.sleep(1.5)
+        rig.start_companion("b", arm=True, duration_s=3.0).wait(60)
+    finally:
+        plant = rig.close()
+    d = truth(rig.truth)
+    t = d["t_s"]
+    cmds = rotor_cmds(d)
+    # the last setpoint before the kill: the first row after 4 s whose setpoint age passes 50 ms
+    k = np.argmax((t >= 4.0) & (d["sp_age_s"] > 0.05))
+    t_last = t[k] - d["sp_age_s"][k]
+    safe = np.argmax((t > t_last) & np.all(cmds == 0.0, axis=1))
+    stale_s = t[safe] - t_last
+    wheels = np.argmax((t > t_last) & (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0))
+    back = np.argmax((t > t[safe]) & (d["offboard"] == 1) & (cmds.max(axis=1) > 0))
+    b = rig.companion_summary("b")
+    log_b = (tmp_path / "companion-b.log").read_text()
+    print(f"\nSIGKILL ({'lockstep' if lockstep else 'real time'}): last setpoint {t_last:.3f} s, rotors at the safe 0 "
+          f"{stale_s:.3f} s later, wheels 0 {t[wheels] - t_last:.3f} s later (drive watchdog), flying again at "
+          f"{t[back]:.2f} s; restarted companion: {b['mission_cycles']} mission cycles")  # fmt: skip
+    assert stale_s <= COM_OF_LOSS_T + PERIOD_S
+    # between the last setpoint and the safe zeros the plant held the last command, not something new
+    assert np.all(cmds[k:safe] == cmds[k])
+    assert np.all(np.isfinite(np.stack([d[c] for c in d.dtype.names], axis=1)[:, :25]))
+    assert not np.isnan(cmds).any() and not np.isnan(d["cmd_wl"]).any() and not np.isnan(d["cmd_wr"]).any()
+    assert plant["world"]["non_finite_commands"] == 0
+    assert "watchdog expiry latched" in log_b
+    assert b["state"] == "stopped" and b["mission_cycles"] >= 0.97 * 3 * 250
+    assert t[back] > t[safe] and d["offboard"][back] == 1
+
+
+# --- load: a foreign flood -----------------------------------------------------------------
+
+class Flooder(threading.Thread):
+    """Sends ``rate_hz`` valid MAVLink 2 frames/s (sysid 42: HEARTBEAT, forged ATTITUDE and
+    COMMAND_LONG) to the companion's UDP port, found in its log, for ``duration_s``."""
+
+    def __init__(self, companion_log: Path, rate_hz: float = 5000.0, duration_s: float = 8.0,
+                 start_after_s: float = 1.5) -> None:  # fmt: skip
+        super().__init__(daemon=True)
+        self.log, self.rate_hz, self.duration_s, self.start_after_s = companion_log, rate_hz, duration_s, start_after_s
+        self.sent = 0
+        self.wall_s = 0.0
+        self.error: str | None = None
+
+    def _frames(self) -> list[bytes]:
+        mav = mavlink.MAVLink(None, srcSystem=42, srcComponent=1)
+        frames = []
+        for i in range(256):
+            kind = i % 3
+            if kind == 0:
+                msg = mav.heartbeat_encode(2, 12, 0, 0, 4)
+            elif kind == 1:
+                msg = mav.attitude_encode(i * 4, 1.0, -1.0, 3.0, 10.0, 10.0, 10.0)
+            else:
+                msg = mav.command_long_encode(1, 191, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+            frames.append(bytes(msg.pack(mav)))
+            mav.seq = (mav.seq + 1) % 256
+        return frames
+
+    def run(self) -> None:
+        port = None
+        deadline = time.monotonic() + 30.0
+        while port is None and time.monotonic() < deadline:
+            m = re.search(r"udpin://127\.0\.0\.1:(\d+)", self.log.read_text() if self.log.exists() else "")
+            port = int(m.group(1)) if m else None
+            time.sleep(0.05)
+        if port is None:
+            self.error = "companion port not found"
+            return
+        mission = time.monotonic() + 30.0
+        while "-> mission" not in self.log.read_text() and time.monotonic() < mission:
+            time.sleep(0.05)
+        time.sleep(self.start_after_s)
+        frames = self._frames()
+        total = int(self.rate_hz * self.duration_s)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        t0 = time.monotonic()
+        batch = max(1, int(self.rate_hz * 0.002))  # every 2 ms
+        try:
+            while self.sent < total:
+                due = min(total, int((time.monotonic() - t0) * self.rate_hz) + batch)
+                while self.sent < due:
+                    sock.sendto(frames[self.sent % 256], ("127.0.0.1", port))
+                    self.sent += 1
+                time.sleep(0.002)
+        finally:
+            self.wall_s = time.monotonic() - t0
+            sock.close()
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(120)
+def test_realtime_loop_keeps_deadlines_under_a_5000_per_s_foreign_flood(tmp_path):
+    flood = Flooder(tmp_path / "companion.log", rate_hz=5000.0, duration_s=8.0)
+    flood.start()
+    args = argparse.Namespace(realtime=True, serial=False, duration=11.0, mission="circle",
+                              profile="actuator-legacy", px4_version="1.13.3", seed=0, out=str(tmp_path),
+                              summary_json=None, companion_arm=True, companion_set=[], plant_arg=[])  # fmt: skip
+    s = run_demo(args)
+    flood.join(5)
+    comp = json.loads((tmp_path / "companion_summary.json").read_text())
+    plant = json.loads((tmp_path / "plant_summary.json").read_text())
+    foreign = comp["mavlink"]["foreign_source"]
+    miss_rx = comp["deadline_misses_incl_rx"] / max(comp["mission_cycles"], 1)
+    print(f"\nflood: sent {flood.sent} in {flood.wall_s:.2f} s ({flood.sent / max(flood.wall_s, 1e-9):.0f}/s), "
+          f"counted foreign_source {foreign}; deadline misses {comp['deadline_misses']} / {comp['mission_cycles']} "
+          f"= {s['deadline_miss_ratio']:.4f} (incl. receive: {miss_rx:.4f}, max {comp['max_cycle_incl_rx_us']:.0f} us; "
+          f"compute max {comp['max_compute_us']:.0f} us); skipped ATTITUDE {comp['skipped_attitude']}")
+    assert flood.error is None and flood.sent == 40_000
+    assert flood.wall_s < 8.0 * 1.25  # the flood really ran at ~5,000/s
+    assert foreign >= 0.99 * flood.sent
+    assert s["deadline_miss_ratio"] < 0.01
+    assert comp["stale_events"] == 0 and comp["state"] == "stopped"
+    assert plant["standin"]["failsafes"] == 0  # replies kept going to the autopilot
+    assert s["roll_limit_kept"] and s["pitch_limit_kept"]
+    assert comp["mission_cycles"] >= 0.97 * 11 * 250
