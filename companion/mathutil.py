@@ -6,8 +6,8 @@ import math
 
 
 def sign(x: float) -> float:
-    """sign(x) with sign(0) = 0."""
-    return (x > 0.0) - (x < 0.0)
+    """sign(x) with sign(0) = 0 (a float; works for numpy scalars too)."""
+    return 1.0 if x > 0.0 else -1.0 if x < 0.0 else 0.0
 
 
 def clip(x: float, lo: float, hi: float) -> float:
@@ -31,3 +31,18 @@ def wrap_pi(angle_rad: float) -> float:
 def finite(*xs: float) -> bool:
     """True when every argument is a finite float."""
     return all(math.isfinite(x) for x in xs)
+
+
+def saturate_torque(accel: float, inertia_kgm2: float, limit_nm: float) -> tuple[float, float]:
+    """Torque J·accel (N·m) clipped to ±limit_nm, and the saturation direction −1 / 0 / +1.
+
+    A non-finite torque gives (0, 0): nothing non-finite leaves a control law.
+    """
+    u = inertia_kgm2 * accel
+    if not math.isfinite(u):
+        return 0.0, 0.0
+    if u > limit_nm:
+        return limit_nm, 1.0
+    if u < -limit_nm:
+        return -limit_nm, -1.0
+    return u, 0.0

@@ -14,25 +14,13 @@ from dataclasses import dataclass, field
 
 from companion.barrier import ErrorBounds, barrier_term, recovery_damping
 from companion.channel import ChannelCommand, ChannelState, Reference
-from companion.mathutil import odd_pow, sign
+from companion.mathutil import odd_pow, saturate_torque, sign
 from companion.rbf import RBFNetwork, RBFParams
 
 #: Roll error bound of Table 1, rad (symmetric).
 ROLL_BOUNDS = ErrorBounds(k_a=0.035, k_b=0.035)
 #: Pitch error bounds of Table 2, rad: −k_a < z1 < k_b.
 PITCH_BOUNDS = ErrorBounds(k_a=0.035, k_b=0.054)
-
-
-def _saturate(v: float, inertia_kgm2: float, limit_nm: float) -> tuple[float, float]:
-    """Torque J·v clipped to ±limit; returns (torque N·m, saturation direction −1/0/+1)."""
-    u = inertia_kgm2 * v
-    if not math.isfinite(u):
-        return 0.0, 0.0
-    if u > limit_nm:
-        return limit_nm, 1.0
-    if u < -limit_nm:
-        return -limit_nm, -1.0
-    return u, 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,7 +51,7 @@ class PID:
         alpha = p.k1 * z1 + ref.y_dot
         z2 = alpha - state.x2
         v = p.k2 * z2 + p.i2 * (self._int_z2 + z2 * dt_s)
-        u, sat = _saturate(v, self.inertia_kgm2, self.torque_limit_nm)
+        u, sat = saturate_torque(v, self.inertia_kgm2, self.torque_limit_nm)
         if sat * z2 <= 0.0:
             self._int_z2 += z2 * dt_s
         k_a, k_b = self.bounds.at(ref.y)
@@ -137,7 +125,7 @@ class NTSMBC:
             + p.k2 * s
             + p.k3 * math.sqrt(abs(s)) * sign(s)
         )
-        u, sat = _saturate(v, self.inertia_kgm2, self.torque_limit_nm)
+        u, sat = saturate_torque(v, self.inertia_kgm2, self.torque_limit_nm)
         if self.rbf is not None and sat * s <= 0.0:
             self.rbf.adapt(s, dt_s)
         return ChannelCommand(
@@ -176,6 +164,6 @@ class BLC:
         k_a, k_b = self.bounds.at(ref.y)
         b = barrier_term(z1, k_a, k_b, self.scaled_barrier)
         v = -state.f0 + alpha_dot + b.value + p.k2 * z2
-        u, sat = _saturate(v, self.inertia_kgm2, self.torque_limit_nm)
+        u, sat = saturate_torque(v, self.inertia_kgm2, self.torque_limit_nm)
         return ChannelCommand(u, z1, z1, alpha, b.breached, b.margin, saturated=sat != 0.0)
 

@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass, field
 
 from companion.channel import ChannelCommand, ChannelState, Reference
-from companion.mathutil import clip, odd_pow, sign, wrap_pi
+from companion.mathutil import clip, odd_pow, saturate_torque, sign, wrap_pi
 from companion.rbf import PAPER_CENTRES, RBFNetwork, RBFParams
 
 #: Yaw-rate limit of the paper, rad/s.
@@ -79,17 +79,6 @@ class _OuterLoop:
         if x2d == raw or sign(raw) != sign(z1):
             self._int_z1 += z1 * dt_s
         return z1, x2d
-
-
-def _torque(v: float, inertia_kgm2: float, limit_nm: float) -> tuple[float, float]:
-    u = inertia_kgm2 * v
-    if not math.isfinite(u):
-        return 0.0, 0.0
-    if u > limit_nm:
-        return limit_nm, 1.0
-    if u < -limit_nm:
-        return -limit_nm, -1.0
-    return u, 0.0
 
 
 @dataclass(slots=True)
@@ -158,7 +147,7 @@ class AISMBC:
         k7 = self.switching_gain(xi)
         eta_hat = self.rbf.output(z2) if self.rbf is not None else 0.0
         v = -state.f0 + x2d_dot + p.k2 * s + lam * z2p - eta_hat + k7 * sign(s)
-        u, sat = _torque(v, self.inertia_kgm2, self.torque_limit_nm)
+        u, sat = saturate_torque(v, self.inertia_kgm2, self.torque_limit_nm)
         if sat * z2p <= 0.0:
             self._int_z2p += z2p * dt_s
         if self.rbf is not None and sat * s <= 0.0:
@@ -209,7 +198,7 @@ class YawPID:
         p = self.params
         z1, x2d = self._outer.step(ref.y, ref.y_dot, state.x1, dt_s)
         z2 = x2d - state.x2
-        u, sat = _torque(p.k2 * z2, self.inertia_kgm2, self.torque_limit_nm)
+        u, sat = saturate_torque(p.k2 * z2, self.inertia_kgm2, self.torque_limit_nm)
         return ChannelCommand(
             u, z2, z1, x2d, abs(state.x2) >= p.r_max, p.r_max - abs(state.x2), saturated=sat != 0.0
         )
