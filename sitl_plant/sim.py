@@ -2,8 +2,9 @@
 zero-order hold between (defaults 1 kHz and 250 Hz). Deterministic for a given seed.
 
 ``run_channel`` runs one single-axis law on the SISO model; ``run_flight`` runs the whole
-``FlightController`` on the 6-DOF plant. Both return a ``Trace``: numpy arrays sampled at
-the controller rate.
+``FlightController`` on the 6-DOF plant (optionally with seeded ``SensorNoise`` on the
+attitude and rates the controller measures; off by default). Both return a ``Trace``: numpy
+arrays sampled at the controller rate; the recorded states are always the plant's true ones.
 """
 
 from __future__ import annotations
@@ -36,6 +37,18 @@ class Rates:
         if abs(n - round(n)) > 1e-9 or n < 1:
             raise ValueError("physics rate must be a whole multiple of the controller rate")
         return int(round(n))
+
+
+@dataclass(frozen=True, slots=True)
+class SensorNoise:
+    """White Gaussian noise added to the controller's measured state (not to the plant).
+
+    ``attitude_rad``: σ on roll, pitch and yaw (rad); ``rate_rad_s``: σ on p, q, r (rad/s),
+    drawn independently each controller step from ``numpy.random.default_rng(seed)``."""
+
+    attitude_rad: float = 0.0
+    rate_rad_s: float = 0.0
+    seed: int = 0
 
 
 @dataclass
@@ -134,8 +147,12 @@ def run_flight(
     x0: list[float] | None = None,
     rates: Rates = Rates(),
     seed: int = 0,
+    sensor_noise: SensorNoise | None = None,
 ) -> Trace:
-    """Full closed loop: ``FlightController`` on the 6-DOF ``WaterSurfacePlant``."""
+    """Full closed loop: ``FlightController`` on the 6-DOF ``WaterSurfacePlant``.
+
+    ``sensor_noise`` (default None: exact measurements, as before) perturbs only what the
+    controller sees."""
     params = plant_params or RobotParams()
     plant = WaterSurfacePlant(params, list(x0) if x0 is not None else initial_state(params=params))
     dist = Disturbance(disturbance, seed)
@@ -144,12 +161,21 @@ def run_flight(
     dt = n * h
     steps = int(round(duration_s * rates.controller_hz))
     rec = _Recorder()
+    rng = np.random.default_rng(sensor_noise.seed) if sensor_noise is not None else None
     for k in range(steps):
         t = k * dt
         s = plant.state
         vs = vehicle_state(s)
         tgt = target(t)
-        out = controller.step(vs, tgt, dt)
+        if rng is not None:
+            na = rng.normal(0.0, sensor_noise.attitude_rad, 3) if sensor_noise.attitude_rad > 0 else (0.0,) * 3
+            nr = rng.normal(0.0, sensor_noise.rate_rad_s, 3) if sensor_noise.rate_rad_s > 0 else (0.0,) * 3
+            measured = VehicleState(vs.roll_rad + na[0], vs.pitch_rad + na[1], vs.yaw_rad + na[2],
+                                    vs.p_rad_s + nr[0], vs.q_rad_s + nr[1], vs.r_rad_s + nr[2],
+                                    vs.x_m, vs.y_m, vs.vx_m_s, vs.vy_m_s)  # fmt: skip
+            out = controller.step(measured, tgt, dt)
+        else:
+            out = controller.step(vs, tgt, dt)
         sp = out.allocation.speeds
         plant.set_commands(sp.rotors_rad_s, sp.wheels_rad_s)
         for i in range(n):

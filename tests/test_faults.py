@@ -320,12 +320,13 @@ def test_link_loss_realtime_with_arm_reenters_only_after_the_link_is_back(tmp_pa
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "realtime"])
 def test_drive_faults_stop_both_wheels_hold_attitude_and_clear_on_sigusr1(tmp_path, lockstep):
-    """Watchdog expiry (left, t = 3 s), an error code (right, DRV_FAULT, t = 6 s), a drive
+    """Watchdog expiry (left, t = 3.05 s), an error code (right, DRV_FAULT, t = 6.05 s; off the
+    drives' 0.1 s heartbeat grid), a drive
     silent for 2 s (left, t = 9 s). Each time both wheels go to 0 while the rotors keep
     roll and pitch inside their limits; SIGUSR1 (the operator's clear) at 4.5 s and 7.5 s
     brings the drive back to closed loop and the wheels are used again; the silent drive
     comes back by itself. Reported: three drive faults, two clear requests."""
-    faults = ["drive-watchdog@3:left", "drive-error@6:right:DRV_FAULT", "drive-silent@9:2:left"]
+    faults = ["drive-watchdog@3.05:left", "drive-error@6.05:right:DRV_FAULT", "drive-silent@9:2:left"]
     rig = Rig(tmp_path, lockstep, faults=faults, plant_duration_s=40.0)
     try:
         comp = rig.start_companion("a", arm=True, duration_s=13.0)
