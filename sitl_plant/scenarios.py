@@ -194,7 +194,8 @@ def channel_metrics(scenario: Scenario, controller: str, tr: Trace) -> dict:
         state = tr["x1"]
     m["bound_violated"] = bool(np.any((state < scenario.limits[0]) | (state > scenario.limits[1])))
     m["min_margin_to_bound"] = _margin(state, scenario.limits)
-    m["mean_abs_eta_hat_after_10s"] = float(np.mean(np.abs(tr["eta_hat"][t >= 10.0])))
+    late_eta = tr["eta_hat"][t >= 10.0]
+    m["mean_abs_eta_hat_after_10s"] = float(np.mean(np.abs(late_eta))) if late_eta.size else None
     return {"scenario": scenario.id, "controller": controller, **m}
 
 
