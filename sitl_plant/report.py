@@ -198,7 +198,7 @@ def plot_scenario(runs: Sequence[Run], out_dir: Path) -> Path:
             ax[0].plot(tr.t, tr[state_key], label=r.controller)
             ax[1].plot(tr.t, tr["tracking_error"], label=r.controller)
             if np.any(tr["eta_hat"] != 0):
-                ax[2].plot(tr.t, tr["eta_hat"], label=f"{r.controller} η̂")
+                ax[2].plot(tr.t, tr["eta_hat"], label=f"{r.controller} η̂", zorder=3)
             if yaw:
                 ax[3].plot(tr.t, tr["gain"], label=r.controller)
         tr = runs[0].trace
@@ -207,7 +207,7 @@ def plot_scenario(runs: Sequence[Run], out_dir: Path) -> Path:
             ax[0].axhline(lim, color="r", lw=0.8)
         ax[0].set(ylabel="r, rad/s" if yaw else f"{sc.axis}, rad", title=f"{sc.id}: {sc.description}")
         ax[1].set(ylabel="yaw error, rad" if yaw else "error z1, rad")
-        ax[2].plot(tr.t, tr["eta"], color="0.7", lw=0.5, label="η (injected, step mean)")
+        ax[2].plot(tr.t, tr["eta"], color="0.8", lw=0.5, label="η (injected, mean over the step)", zorder=1)
         ax[2].set(ylabel="RBF output, rad/s²")
         if yaw:
             ax[3].set(ylabel="switching gain k7, rad/s²")
