@@ -410,7 +410,7 @@ def test_companion_sigkill_and_restart(tmp_path, lockstep):
     print(f"\nSIGKILL ({'lockstep' if lockstep else 'real time'}): last setpoint {t_last:.3f} s, rotors at the safe 0 "
           f"{stale_s:.3f} s later, wheels 0 {t[wheels] - t_last:.3f} s later (drive watchdog), flying again at "
           f"{t[back]:.2f} s; restarted companion: {b['mission_cycles']} mission cycles")  # fmt: skip
-    assert stale_s <= COM_OF_LOSS_T + PERIOD_S
+    assert stale_s <= COM_OF_LOSS_T + PERIOD_S + 1e-9  # the 4 ms grid, up to float rounding
     # between the last setpoint and the safe zeros the plant held the last command, not something new
     assert np.all(cmds[k:safe] == cmds[k])
     assert np.all(np.isfinite(np.stack([d[c] for c in d.dtype.names], axis=1)[:, :25]))
