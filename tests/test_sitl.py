@@ -20,6 +20,12 @@ from sitl_plant.sim import run_flight
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
 
+#: Determinism needs every wall-clock safety timer out of the way on a loaded machine: the
+#: companion's attitude timeout (0.1 s) and the plant's lockstep timeout (0.5 s) would, on a
+#: stall of that length, turn a slow run into a different run.
+PATIENT = dict(companion_set=["control.attitude_timeout_s=5.0"], plant_arg=["--lockstep-timeout=10"])
+
+
 def demo_args(out: Path, **kw) -> argparse.Namespace:
     base = dict(realtime=False, serial=False, duration=10.0, mission="circle", profile="actuator-legacy",
                 px4_version="1.13.3", seed=0, out=str(out), summary_json=None, companion_arm=True,
@@ -47,8 +53,8 @@ def test_demo_with_mavsdk_operator_tracks_the_circle_in_lockstep(tmp_path):
 
 def test_two_lockstep_runs_with_the_same_seed_give_identical_truth_logs(tmp_path):
     """Over the mission (after it the processes stop on the wall clock, so the tail varies)."""
-    run_demo(demo_args(tmp_path / "a", duration=6.0, seed=3))
-    run_demo(demo_args(tmp_path / "b", duration=6.0, seed=3))
+    run_demo(demo_args(tmp_path / "a", duration=6.0, seed=3, **PATIENT))
+    run_demo(demo_args(tmp_path / "b", duration=6.0, seed=3, **PATIENT))
 
     def mission_rows(path):
         lines = path.read_text().splitlines()
@@ -58,7 +64,7 @@ def test_two_lockstep_runs_with_the_same_seed_give_identical_truth_logs(tmp_path
     assert len(a) == 1500
     assert a == b
     c = mission_rows(tmp_path / "a" / "truth.csv")
-    run_demo(demo_args(tmp_path / "c", duration=6.0, seed=4))
+    run_demo(demo_args(tmp_path / "c", duration=6.0, seed=4, **PATIENT))
     assert mission_rows(tmp_path / "c" / "truth.csv") != c  # the seed matters
 
 
@@ -68,7 +74,8 @@ def test_lockstep_sitl_agrees_with_the_offline_simulation(tmp_path):
     The companion asks for LOCAL_POSITION_NED at the control rate here, as the offline loop
     sees the position every cycle (at the default 50 Hz the traces differ by a few cm)."""
     duration = 12.0
-    run_demo(demo_args(tmp_path, duration=duration, companion_set=["mavlink.position_rate_hz=250"]))
+    run_demo(demo_args(tmp_path, duration=duration, plant_arg=PATIENT["plant_arg"],
+                       companion_set=["mavlink.position_rate_hz=250", *PATIENT["companion_set"]]))
     d = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
     fc = FlightController(FlightConfig())
     x0 = initial_state(-2.0, -8.0, circle_reference(0.0).yaw_rad)
