@@ -37,16 +37,21 @@ class Disturbance:
     def __init__(self, specs: tuple[DisturbanceSpec, ...] = (), seed: int = 0) -> None:
         self.specs = specs
         self._rng = random.Random(seed)
-        self._index = {c: i for i, c in enumerate(CHANNELS)}
+        index = {c: i for i, c in enumerate(CHANNELS)}
+        # (channel index, mean, step time or +inf, step value, standard deviation or 0)
+        self._terms = [
+            (index[s.channel], s.mean, math.inf if s.step_time_s is None else s.step_time_s,
+             s.step_value, math.sqrt(s.variance))
+            for s in specs
+        ]  # fmt: skip
 
     def sample(self, t_s: float) -> list[float]:
         """Accelerations on (surge, sway, heave, roll, pitch, yaw) at time ``t_s``."""
         out = [0.0] * 6
-        for s in self.specs:
-            v = s.mean
-            if s.step_time_s is not None and t_s >= s.step_time_s:
-                v += s.step_value
-            if s.variance > 0.0:
-                v += self._rng.gauss(0.0, math.sqrt(s.variance))
-            out[self._index[s.channel]] += v
+        gauss = self._rng.gauss
+        for i, mean, step_t, step_v, sigma in self._terms:
+            v = mean + step_v if t_s >= step_t else mean
+            if sigma > 0.0:
+                v += gauss(0.0, sigma)
+            out[i] += v
         return out

@@ -217,6 +217,7 @@ class SitlWorld:
             self.t_s = self._step_index * self.h
             return
         self._telemetry = self._make_telemetry()
+        self._feed_drives()
         sent: dict[str, list[int]] = {}
         if self.standin is not None:
             req = self.standin.receive(t, self._telemetry)
@@ -267,11 +268,14 @@ class SitlWorld:
         self.plant.step(self.h, dist)
         self.counters.physics_steps += 1
         self.physics_t_s = self.counters.physics_steps * self.h
-        if self.drives is not None:
-            g = self.config.gear_ratio
+
+    def _feed_drives(self) -> None:
+        """Give the drives the plant's wheel speeds (motor rev/s) before they step."""
+        if self.drives is not None and self.physics_running:
+            g = self.config.gear_ratio / TWO_PI
             s = self.plant.state
-            self.drives.set_measured_velocity("left", s[16] * g / TWO_PI)
-            self.drives.set_measured_velocity("right", s[17] * g / TWO_PI)
+            self.drives.set_measured_velocity("left", s[16] * g)
+            self.drives.set_measured_velocity("right", s[17] * g)
 
     def _drive_columns(self) -> list[float]:
         if self.drives is None:
