@@ -527,12 +527,12 @@ class CompanionApp:
             sent = self.companion.send_setpoint(rotor_setpoint(out, self.model))
         if not sent:
             self.stats.setpoints_not_sent += 1
+        wheels = out.allocation.speeds.wheels_rad_s
         if self.driver is not None:
-            wl, wr = out.allocation.speeds.wheels_rad_s
             if not self._drives_ok():
-                wl = wr = 0.0  # one wheel alone would yaw the robot: stop both
-            self.driver.set_wheel_speeds(wl, wr)
-        self._log(att, vs, out, target, t_rx, t)
+                wheels = (0.0, 0.0)  # one wheel alone would yaw the robot: stop both
+            wheels = self.driver.set_wheel_speeds(*wheels)
+        self._log(att, vs, out, target, t_rx, t, wheels)
         if self.mission.done(t):
             self._finish()
 
@@ -548,7 +548,9 @@ class CompanionApp:
         self._transition(State.STOPPED, "done")
 
     def _log(self, att, vs: VehicleState, out: FlightOutput | None, target, t_rx: float,
-             t_mission: float | None = None) -> None:  # fmt: skip
+             t_mission: float | None = None,
+             wheels: tuple[float, float] = (math.nan, math.nan)) -> None:  # fmt: skip
+        """One flight-log row; ``wheels`` are the wheel speeds actually commanded, rad/s."""
         now = self.clock()
         compute_us = (now - t_rx) * 1e6
         miss = compute_us > self.period_s * 1e6
@@ -582,7 +584,7 @@ class CompanionApp:
                 u1_n=out.wrench.thrust_n, tau_roll_nm=out.wrench.roll_nm,
                 tau_pitch_nm=out.wrench.pitch_nm, tau_yaw_nm=out.wrench.yaw_nm,
                 w1=sp.rotors_rad_s[0], w2=sp.rotors_rad_s[1], w3=sp.rotors_rad_s[2],
-                w4=sp.rotors_rad_s[3], wl=sp.wheels_rad_s[0], wr=sp.wheels_rad_s[1],
+                w4=sp.rotors_rad_s[3], wl=wheels[0], wr=wheels[1],
                 eta_roll=out.roll.eta_hat, eta_pitch=out.pitch.eta_hat, eta_yaw=out.yaw.eta_hat,
                 gain_yaw=out.yaw.gain,
                 breached=out.roll.breached or out.pitch.breached or out.yaw.breached,

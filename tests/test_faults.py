@@ -329,7 +329,11 @@ def test_drive_faults_stop_both_wheels_hold_attitude_and_clear_on_sigusr1(tmp_pa
     faults = ["drive-watchdog@3.05:left", "drive-error@6.05:right:DRV_FAULT", "drive-silent@9:2:left"]
     rig = Rig(tmp_path, lockstep, faults=faults, plant_duration_s=40.0)
     try:
-        comp = rig.start_companion("a", arm=True, duration_s=13.0)
+        # The driver's "lost" timeout is wall-clock; in lockstep 2 s of physics can pass in
+        # under 0.5 s of wall time, so the companion gets a 0.15 s timeout there (lost well
+        # inside the silence at any lockstep speed up to ~13x).
+        extra = ("--set", "can.lost_timeout_s=0.15") if lockstep else ()
+        comp = rig.start_companion("a", arm=True, duration_s=13.0, extra=extra)
         clears = []
         for t_clear in (4.5, 7.5):
             rig.wait_physics(t_clear)
