@@ -330,9 +330,9 @@ def test_drive_faults_stop_both_wheels_hold_attitude_and_clear_on_sigusr1(tmp_pa
     rig = Rig(tmp_path, lockstep, faults=faults, plant_duration_s=40.0)
     try:
         # The driver's "lost" timeout is wall-clock; in lockstep 2 s of physics can pass in
-        # under 0.5 s of wall time, so the companion gets a 0.15 s timeout there (lost well
-        # inside the silence at any lockstep speed up to ~13x).
-        extra = ("--set", "can.lost_timeout_s=0.15") if lockstep else ()
+        # under 0.5 s of wall time, so the companion gets a 0.25 s timeout there (lost inside
+        # the silence at lockstep speeds up to ~8x, still 2.5 heartbeats of margin at 1x).
+        extra = ("--set", "can.lost_timeout_s=0.25") if lockstep else ()
         comp = rig.start_companion("a", arm=True, duration_s=13.0, extra=extra)
         clears = []
         for t_clear in (4.5, 7.5):
