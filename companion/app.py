@@ -48,7 +48,7 @@ from companion.barrier import ErrorBounds
 from companion.config import ConfigError, MissionSpec
 from companion.flight import FlightConfig, FlightController, FlightOutput, VehicleState
 from companion.flightlog import FlightLog
-from companion.inputs import AttitudeSample, PositionSample, TelemetryGuard
+from companion.inputs import AttitudeSample, PositionSample
 from companion.missions import Mission, build_mission
 from companion.model import RobotParams
 from companion.position import PositionReference
@@ -58,8 +58,6 @@ from mavlink_bridge.px4_modes import OFFBOARD, do_set_mode_params
 
 log = logging.getLogger("cdr.companion")
 
-ATTITUDE_ID = mavlink.MAVLINK_MSG_ID_ATTITUDE
-POSITION_ID = mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 
 
 class State(enum.Enum):
@@ -205,7 +203,6 @@ class CompanionApp:
         self.companion = companion
         self.driver = driver
         self._bus = None
-        self.guard = TelemetryGuard()
         self.stats = LoopStats()
         self.state = State.CONNECT
         try:
@@ -360,21 +357,12 @@ class CompanionApp:
             if self._clear_requested:
                 self._clear_requested = False
                 self.clear_drive_errors()
-            msgs = self.companion.service()
+            self.companion.service()  # validates telemetry (companion.inputs) as it parses
             t_rx = self.clock()
-            att = None
-            for msg in msgs:
-                mid = msg.get_msgId()
-                if mid == ATTITUDE_ID:
-                    sample = self.guard.attitude(msg)
-                    if sample is not None:
-                        if att is not None:
-                            self.stats.skipped_attitude += 1
-                        att = sample
-                elif mid == POSITION_ID:
-                    pos = self.guard.local_position(msg)
-                    if pos is not None:
-                        self._position = pos
+            fresh = self.companion.fresh_attitude
+            att = fresh[-1] if fresh else None  # act on the newest state; count the others
+            self.stats.skipped_attitude += max(len(fresh) - 1, 0)
+            self._position = self.companion.position
             if self.driver is not None:
                 self.driver.poll()
             if att is not None:
@@ -598,7 +586,7 @@ class CompanionApp:
     def summary(self) -> dict[str, Any]:
         """Counters for the end-of-run report."""
         out: dict[str, Any] = {"state": self.state.value, **self.stats.as_dict(),
-                               "guard_rejects": dict(self.guard.counters)}  # fmt: skip
+                               "guard_rejects": dict(self.companion.guard.counters) if self.companion else {}}  # fmt: skip
         if self.companion is not None:
             out["mavlink"] = self.companion.connection.counters.__dict__.copy()
         if self.driver is not None:

@@ -144,6 +144,7 @@ class Companion:
         self.latest: dict[str, MavMessage] = {}
         self.guard = TelemetryGuard()
         self.attitude: Optional[AttitudeSample] = None   # last validated attitude (for the controllers)
+        self.fresh_attitude: list[AttitudeSample] = []  # validated ATTITUDE samples of the last service()
         self.position: Optional[PositionSample] = None   # last validated local position
         self.setpoints = SetpointCounters()
         self._acks: dict[int, int] = {}
@@ -161,6 +162,7 @@ class Companion:
             self._send_heartbeat()
             self._next_heartbeat_s = now + self.config.heartbeat_period_s
         msgs = self.connection.poll()
+        self.fresh_attitude = []
         for msg in msgs:
             self._handle(msg)
         return msgs
@@ -179,7 +181,10 @@ class Companion:
                 self._acks[msg.command] = msg.result
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE:
             self._stamps_ms.setdefault(msg_id, deque(maxlen=4096)).append(msg.time_boot_ms)
-            self.attitude = self.guard.attitude(msg) or self.attitude
+            sample = self.guard.attitude(msg)
+            if sample is not None:
+                self.attitude = sample
+                self.fresh_attitude.append(sample)
         elif msg_id == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
             self.attitude = self.guard.attitude_quaternion(msg) or self.attitude
         elif msg_id == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
