@@ -222,6 +222,19 @@ def rk4_step(
     return k[2](s, cmd, dist, h)
 
 
+def ned_velocity(s: list[float]) -> tuple[float, float, float]:
+    """NED velocity (m/s) of a plant state: R(φ, θ, ψ) applied to the FRD body velocity."""
+    u, v, w = s[3], s[4], s[5]
+    sphi, cphi = math.sin(s[6]), math.cos(s[6])
+    sth, cth = math.sin(s[7]), math.cos(s[7])
+    spsi, cpsi = math.sin(s[8]), math.cos(s[8])
+    return (
+        cpsi * cth * u + (cpsi * sth * sphi - spsi * cphi) * v + (cpsi * sth * cphi + spsi * sphi) * w,
+        spsi * cth * u + (spsi * sth * sphi + cpsi * cphi) * v + (spsi * sth * cphi - cpsi * sphi) * w,
+        -sth * u + cth * sphi * v + cth * cphi * w,
+    )
+
+
 def clip_commands(rotor_rad_s, wheel_rad_s, P: RobotParams) -> list[float]:
     """Actuator commands clipped to the actuators' ranges; non-finite → safe value (0)."""
     out = []

@@ -9,7 +9,6 @@ arrays sampled at the controller rate; the recorded states are always the plant'
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -20,7 +19,7 @@ from companion.flight import AttitudeReference, FlightController, VehicleState
 from companion.model import RobotParams
 from companion.position import PositionReference
 from sitl_plant.disturbance import Disturbance, DisturbanceSpec
-from sitl_plant.dynamics import WaterSurfacePlant, initial_state
+from sitl_plant.dynamics import WaterSurfacePlant, initial_state, ned_velocity
 from sitl_plant.siso import SisoChannel
 
 
@@ -128,14 +127,8 @@ def run_channel(
 
 def vehicle_state(s: list[float]) -> VehicleState:
     """The controller's view of a plant state: attitude, body rates, NED position/velocity."""
-    u, v, w = s[3], s[4], s[5]
-    phi, theta, psi = s[6], s[7], s[8]
-    sphi, cphi = math.sin(phi), math.cos(phi)
-    sth, cth = math.sin(theta), math.cos(theta)
-    spsi, cpsi = math.sin(psi), math.cos(psi)
-    vx = cpsi * cth * u + (cpsi * sth * sphi - spsi * cphi) * v + (cpsi * sth * cphi + spsi * sphi) * w
-    vy = spsi * cth * u + (spsi * sth * sphi + cpsi * cphi) * v + (spsi * sth * cphi - cpsi * sphi) * w
-    return VehicleState(phi, theta, psi, s[9], s[10], s[11], s[0], s[1], vx, vy)
+    vx, vy, _ = ned_velocity(s)
+    return VehicleState(s[6], s[7], s[8], s[9], s[10], s[11], s[0], s[1], vx, vy)
 
 
 def run_flight(

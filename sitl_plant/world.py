@@ -40,7 +40,7 @@ from companion.model import RobotParams
 from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.disturbance import Disturbance, DisturbanceSpec
-from sitl_plant.dynamics import WaterSurfacePlant, initial_state
+from sitl_plant.dynamics import WaterSurfacePlant, initial_state, ned_velocity
 from sitl_plant.faults import FaultInjector, FaultSpec
 from sitl_plant.px4 import ActuatorRequest, Px4StandIn, VehicleTelemetry
 
@@ -156,10 +156,7 @@ class SitlWorld:
         phi, th, psi = s[6], s[7], s[8]
         p, q, r = s[9], s[10], s[11]
         sp, cp, st, ct = math.sin(phi), math.cos(phi), math.sin(th), math.cos(th)
-        ss, cs = math.sin(psi), math.cos(psi)
-        vx = cs * ct * u + (cs * st * sp - ss * cp) * v + (cs * st * cp + ss * sp) * w
-        vy = ss * ct * u + (ss * st * sp + cs * cp) * v + (ss * st * cp - cs * sp) * w
-        vz = -st * u + ct * sp * v + ct * cp * w
+        vx, vy, vz = ned_velocity(s)
         pu, pv, pw = self._prev_body_v
         h = self.h
         g = self.config.params.gravity_m_s2
