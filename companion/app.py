@@ -262,6 +262,7 @@ class CompanionApp:
                     gear_ratio=float(c["gear_ratio"]),
                     max_wheel_speed_rad_s=self.model.wheel_speed_max_rad_s,
                     lost_timeout_s=float(c["lost_timeout_s"]),
+                    resend_period_s=float(c["resend_period_s"]),
                     input_mode=_input_mode(c["input_mode"]),
                 ),
             )  # fmt: skip

@@ -21,9 +21,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(240)]
 
 
 #: Determinism needs every wall-clock safety timer out of the way on a loaded machine: the
-#: companion's attitude timeout (0.1 s) and the plant's lockstep timeout (0.5 s) would, on a
+#: companion's attitude timeout (0.1 s), the plant's lockstep timeout (0.5 s) and the driver's
+#: watchdog-feeding resend of the wheel speeds (every 0.05 s; after a stall that long a resend
+#: would answer the plant's lockstep wait in place of the cycle's own command) would, on a
 #: stall of that length, turn a slow run into a different run.
-PATIENT = dict(companion_set=["control.attitude_timeout_s=5.0"], plant_arg=["--lockstep-timeout=2"])
+PATIENT = dict(companion_set=["control.attitude_timeout_s=5.0", "can.resend_period_s=5.0"],
+               plant_arg=["--lockstep-timeout=2"])
 
 
 def demo_args(out: Path, **kw) -> argparse.Namespace:
