@@ -26,7 +26,8 @@ from typing import Any
 from bench.common import Result, median
 
 
-def offline_speed(duration_s: float) -> float:
+def offline_speed(duration_s: float) -> tuple[float, float]:
+    """(simulated s / wall s, CPU µs per 4 ms control period) of the offline loop."""
     from companion.control.flight import FlightConfig, FlightController
     from companion.control.position import circle_reference
     from sitl_plant.offline.sim import run_flight
@@ -35,9 +36,10 @@ def offline_speed(duration_s: float) -> float:
 
     x0 = initial_state(-2.0, -8.0, circle_reference(0.0).yaw_rad)
     fc = FlightController(FlightConfig())
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     run_flight(fc, circle_reference, duration_s, disturbance=CIRCLE_DISTURBANCE, x0=x0, seed=0)
-    return duration_s / (time.perf_counter() - t0)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return duration_s / wall, cpu / (duration_s * 250.0) * 1e6
 
 
 def lockstep_speed(duration_s: float, can: str, out: Path) -> dict[str, Any]:
@@ -62,7 +64,15 @@ def lockstep_speed(duration_s: float, can: str, out: Path) -> dict[str, Any]:
     )
     s = run_demo(args)
     return {
-        k: s.get(k) for k in ("real_time_factor", "wall_time_s", "max_lockstep_wait_s", "extra_wheel_frames")
+        k: s.get(k)
+        for k in (
+            "real_time_factor",
+            "wall_time_s",
+            "max_lockstep_wait_s",
+            "extra_wheel_frames",
+            "plant_cpu_per_period_us",
+            "companion_cpu_per_cycle_us",
+        )
     }
 
 
@@ -73,11 +83,18 @@ def run(quick: bool = False, can: str = "hub") -> list[Result]:
     off, lock, runs = [], [], []
     for k in range(repeats):
         load0 = os.getloadavg()[0]
-        off.append(offline_speed(duration))
+        speed, cpu_us = offline_speed(duration)
+        off.append(speed)
         d = lockstep_speed(duration, can, tmp / f"run{k}")
         lock.append(d["real_time_factor"])
         runs.append(
-            {"offline_x": off[-1], **d, "load_1min_before": load0, "load_1min_after": os.getloadavg()[0]}
+            {
+                "offline_x": off[-1],
+                "offline_cpu_per_period_us": cpu_us,
+                **d,
+                "load_1min_before": load0,
+                "load_1min_after": os.getloadavg()[0],
+            }
         )
     lo, of = median(lock), median(off)
     return [

@@ -170,6 +170,8 @@ class LoopStats:
     drive_clear_requests: int = 0
     arm_requests: int = 0
     attitude_rate_hz: float = 0.0
+    mission_cpu_s: float = 0.0
+    """This process's CPU time (user + system, s) spent in MISSION."""
     """ATTITUDE rate delivered after the request, measured on the autopilot's clock, Hz."""
     drive_fault_events: list[dict[str, Any]] = field(default_factory=list)
     """The first 50 drive-fault reports: autopilot time, lost sides, error bits."""
@@ -230,6 +232,7 @@ class CompanionApp:
         self._next_zero_wheels_s = -math.inf
         self._next_status_s = 0.0
         self._t_wake = 0.0
+        self._mission_cpu0 = 0.0
         self._closers: list[Callable[[], None]] = []
         self.flight_log: FlightLog | None = None
 
@@ -244,6 +247,10 @@ class CompanionApp:
         if new is self.state:
             return
         t = self._last_att.time_s if self._last_att else 0.0
+        if new is State.MISSION:
+            self._mission_cpu0 = time.process_time()
+        elif self.state is State.MISSION:
+            self.stats.mission_cpu_s += time.process_time() - self._mission_cpu0
         self.stats.transitions.append((t, self.state.value, new.value))
         log.info("state %s -> %s%s", self.state.value, new.value, f" ({why})" if why else "")
         self.state = new

@@ -213,6 +213,11 @@ def _preflight_apply(link: str, profile: str, out: Path) -> None:
         raise DemoError(f"preflight --apply failed (exit {r.returncode}); see {out / 'preflight.log'}")
 
 
+def _cpu_per_period_us(cpu_s: float | None, periods: float) -> float | None:
+    """CPU time per control period, µs (None without a figure)."""
+    return None if cpu_s is None or periods <= 0 else cpu_s / periods * 1e6
+
+
 def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     """Run plant + companion (+ MAVSDK operator), stop both, judge from the truth log."""
     out = Path(args.out).resolve()
@@ -355,6 +360,13 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         ),
         extra_wheel_frames=world.get("extra_wheel_frames", 0),
         max_lockstep_wait_s=world.get("max_wait_s"),
+        plant_cpu_per_period_us=_cpu_per_period_us(
+            plant_summary.get("physics_cpu_s"),
+            plant_summary["physics_time_s"] * plant_summary.get("control_rate_hz", 250.0),
+        ),
+        companion_cpu_per_cycle_us=_cpu_per_period_us(
+            comp_summary.get("mission_cpu_s"), comp_summary.get("mission_cycles", 0)
+        ),
         **result,
     )
     if getattr(args, "plots", True) and flight.exists():

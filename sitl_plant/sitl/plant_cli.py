@@ -345,6 +345,10 @@ def main(argv: list[str] | None = None) -> int:
             "epoch_s": world.epoch_s,
             "world": world.counters.__dict__,
             "physics_wall_s": (time.monotonic() - world.epoch_wall_s) if world.epoch_wall_s else None,
+            "control_rate_hz": a.control_rate,
+            "physics_cpu_s": (time.process_time() - world.epoch_cpu_s)
+            if world.epoch_cpu_s is not None
+            else None,
             "faults": world.faults.report(),
         }
         if standin is not None:

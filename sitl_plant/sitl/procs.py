@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -22,7 +24,17 @@ def free_udp_port() -> int:
 
 
 def console_command(name: str) -> list[str]:
-    """argv that runs console script ``name`` with this interpreter's environment."""
+    """argv that runs console script ``name`` with this interpreter's environment.
+
+    With ``CDR_PROFILE_DIR`` set, the plant and the companion run under cProfile and write
+    ``NAME-N.prof`` there when they exit (a measuring aid: cProfile slows every call)."""
+    prof_dir = os.environ.get("CDR_PROFILE_DIR")
+    if prof_dir and name in CONSOLE_MODULES:
+        out = Path(prof_dir) / f"{name}-{time.monotonic_ns()}.prof"
+        wrapper = os.environ.get("CDR_PROFILE_WRAPPER")
+        if wrapper:
+            return [sys.executable, wrapper, str(out), CONSOLE_MODULES[name]]
+        return [sys.executable, "-m", "cProfile", "-o", str(out), "-m", CONSOLE_MODULES[name]]
     exe = Path(sys.executable).with_name(name)
     return [str(exe)] if exe.exists() else [sys.executable, "-m", CONSOLE_MODULES[name]]
 

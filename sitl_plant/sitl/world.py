@@ -202,6 +202,8 @@ class SitlWorld:
         self.physics_t_s = 0.0  # physics time since the epoch, s
         self.epoch_s: float | None = None if config.lockstep else 0.0
         self.epoch_wall_s: float | None = None if config.lockstep else time.monotonic()
+        self.epoch_cpu_s: float | None = None if config.lockstep else time.process_time()
+        """This process's CPU time (user + system, s) at the physics epoch."""
         self.counters = WorldCounters()
         self._step_index = 0
         self._prev_body_v = self.plant.state[BODY_VELOCITY]
@@ -301,6 +303,7 @@ class SitlWorld:
             if self.epoch_s is None and req.armed and req.mode == OFFBOARD and not req.failsafe_active:
                 self.epoch_s = t
                 self.epoch_wall_s = time.monotonic()
+                self.epoch_cpu_s = time.process_time()
                 self.standin.restart_streams(t)
             if self.drives is not None:
                 self.drives.step(t)
