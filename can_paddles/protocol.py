@@ -564,6 +564,21 @@ class CanSimpleCodec:
             cmd: getattr(_TYPE_BY_CMD[cmd], "MIN_LENGTH", _min_length_bytes(m))
             for cmd, m in self._dbc_by_cmd.items()
         }
+        self._fast: dict[int, Any] = {}
+        """Per command: its :class:`~can_paddles.fastpack.FastFrame` (derived from the same DBC
+        message, tested bit for bit against cantools), for the messages whose payload names
+        every signal; the others go through cantools."""
+        from .fastpack import FastFrame  # fastpack imports this module
+
+        for cmd, m in self._dbc_by_cmd.items():
+            if not m.signals or set(_TYPE_BY_CMD[cmd].SIGNALS.values()) != {sig.name for sig in m.signals}:
+                continue
+            if any(sig.length > 32 for sig in m.signals):
+                continue  # FastFrame takes floats: wider integers stay with cantools
+            try:
+                self._fast[cmd] = FastFrame(m)
+            except ValueError:
+                continue
 
     # --- encode -----------------------------------------------------------------
 
@@ -582,7 +597,11 @@ class CanSimpleCodec:
             if isinstance(value, enum.Enum):
                 value = int(value.value)
             signals[signal_name] = int(value) if isinstance(value, bool) else value
-        data = dbc_msg.encode(signals, strict=True)
+        fast = self._fast.get(dbc_msg.frame_id)
+        if fast is not None:
+            data = fast.encode(*(signals[name] for name in fast.signal_names))
+        else:
+            data = dbc_msg.encode(signals, strict=True)
         return can.Message(
             arbitration_id=arbitration_id(node_id, dbc_msg.frame_id),
             is_extended_id=False,
@@ -623,11 +642,15 @@ class CanSimpleCodec:
                 f"{dbc_msg.name}: {len(data)} bytes, need {self._min_length[cmd_id]}..8",
                 arb_id,
             )
+        fast = self._fast.get(cmd_id)
         try:
-            signals = cast(
-                dict[str, Any],
-                dbc_msg.decode(data, decode_choices=False, scaling=True, allow_truncated=True),
-            )
+            if fast is not None and fast.min_length <= len(data) <= fast.length:
+                signals = dict(zip(fast.signal_names, fast.decode(data), strict=True))
+            else:
+                signals = cast(
+                    dict[str, Any],
+                    dbc_msg.decode(data, decode_choices=False, scaling=True, allow_truncated=True),
+                )
         except (cantools.database.DecodeError, ValueError) as exc:  # pragma: no cover - defensive
             return Rejection(RejectReason.WRONG_LENGTH, f"{dbc_msg.name}: {exc}", arb_id)
         if not isinstance(signals, dict):  # pragma: no cover - the DBC has no multiplexed messages

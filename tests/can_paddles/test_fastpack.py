@@ -7,11 +7,12 @@ import math
 import random
 import struct
 
+import can
 import pytest
 from cantools.database import EncodeError
 
 from can_paddles import fastpack
-from can_paddles.protocol import CanSimpleCodec, SetInputVel, load_database
+from can_paddles.protocol import CanSimpleCodec, Frame, Request, SetInputVel, load_database
 
 DB = load_database()
 MESSAGES = [m for m in DB.messages if m.signals]
@@ -100,3 +101,42 @@ def test_message_equals_codec_frame() -> None:
             bytes(b.data),
             b.dlc,
         )
+
+
+def _cantools_codec() -> CanSimpleCodec:
+    """The codec on cantools alone (its fast frames removed): the reference."""
+    ref = CanSimpleCodec()
+    ref._fast = {}
+    return ref
+
+
+@pytest.mark.parametrize("msg", MESSAGES, ids=lambda m: m.name)
+def test_codec_decode_and_encode_equal_the_cantools_codec(msg) -> None:
+    """CanSimpleCodec on its fast frames gives what it gives on cantools alone: the same
+    payload or rejection for random frames of every length, the same bytes back."""
+    codec, ref = CanSimpleCodec(), _cantools_codec()
+    rng = random.Random(3000 + msg.frame_id)
+    decoded = 0
+    for k in range(500):
+        if k % 2:  # random bits, at the DBC length or any length
+            n = msg.length if k % 3 else rng.randint(0, 8)
+            data = bytes(rng.getrandbits(8) for _ in range(n))
+        else:  # values in range, as a sender encodes them
+            data = msg.encode({s.name: _value(s, rng) for s in msg.signals}, strict=True)
+        node = rng.randrange(64)
+        frame = can.Message(arbitration_id=node << 5 | msg.frame_id, is_extended_id=False, data=data)
+        got, want = codec.decode(frame), ref.decode(frame)
+        assert got == want, (data.hex(), got, want)
+        if isinstance(got, Frame) and not isinstance(got.payload, Request):
+            decoded += 1
+            a, b = codec.encode(node, got.payload), ref.encode(node, want.payload)
+            assert (a.arbitration_id, bytes(a.data), a.dlc) == (b.arbitration_id, bytes(b.data), b.dlc)
+    assert decoded > 0
+
+
+def test_codec_refuses_out_of_range_like_cantools() -> None:
+    codec, ref = CanSimpleCodec(), _cantools_codec()
+    bad = SetInputVel(1e30, 0.0)  # beyond the DBC's Input_Vel range
+    for c in (codec, ref):
+        with pytest.raises(EncodeError):
+            c.encode(3, bad)
