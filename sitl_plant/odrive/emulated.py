@@ -490,7 +490,8 @@ class EmulatedDrivePair:
         if isinstance(side_or_node, int) and not isinstance(side_or_node, bool):
             return self.drives[side_or_node]
         assert isinstance(side_or_node, str)
-        return self.drives[self._side_nodes[Side(side_or_node)]]
+        node = self._side_nodes.get(side_or_node)  # type: ignore[call-overload]  # "left" == Side.LEFT
+        return self.drives[node if node is not None else self._side_nodes[Side(side_or_node)]]
 
     @property
     def left(self) -> EmulatedDrive:

@@ -90,6 +90,8 @@ class ParamStore:
         self._specs = {s.name: s for s in specs}
         self._order = [s.name for s in specs]
         self._values: dict[str, ParamValue] = {s.name: s.default for s in specs}
+        self.version = 0
+        """Advanced by every value taken by :meth:`set` (for caches of derived settings)."""
         for name, value in (overrides or {}).items():
             if not self.set(name, value):
                 raise ValueError(f"parameter {name}={value!r}: not served for this version or not finite")
@@ -122,4 +124,5 @@ class ParamStore:
         if spec is None or not math.isfinite(float(value)):
             return False
         self._values[name] = int(value) if spec.param_type == mavlink.MAV_PARAM_TYPE_INT32 else float(value)
+        self.version += 1
         return True

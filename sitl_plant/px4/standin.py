@@ -164,6 +164,7 @@ class Px4StandIn:
         self._thrust_sp = 0.0
         self._rotor: tuple[float, float, float, float] = ZERO4
         self._profile: SetpointProfile | None = None
+        self._commander_params: tuple[int, cmd.CommanderParams] | None = None
         self._request = self._compute_request(0.0)
 
     # --- endpoints ------------------------------------------------------------------------
@@ -237,12 +238,17 @@ class Px4StandIn:
 
     def commander_params(self) -> cmd.CommanderParams:
         p = self.params
-        return cmd.CommanderParams(
+        cached = self._commander_params
+        if cached is not None and cached[0] == p.version:
+            return cached[1]
+        params = cmd.CommanderParams(
             com_of_loss_t_s=p.get_float(COM_OF_LOSS_T, 1.0),
             com_obl_rc_act=int(p.get_float(COM_OBL_RC_ACT, 0.0)),
             com_obl_act=int(p.get_float(COM_OBL_ACT, 0.0)),
             com_disarm_prflt_s=p.get_float(COM_DISARM_PRFLT, 10.0),
         )
+        self._commander_params = (p.version, params)
+        return params
 
     # --- the step -------------------------------------------------------------------------
     def step(self, t_s: float, telemetry: VehicleTelemetry) -> ActuatorRequest:
@@ -254,7 +260,9 @@ class Px4StandIn:
     def receive(self, t_s: float, telemetry: VehicleTelemetry) -> ActuatorRequest:
         """Drain all endpoints at ``t_s`` [s], run the commander and the outputs."""
         self.t_s = float(t_s)
-        if is_finite_telemetry(telemetry):
+        if telemetry is self._telemetry and self._telemetry_ok:
+            telemetry_ok = True  # the same (immutable) sample again, already checked
+        elif is_finite_telemetry(telemetry):
             self._telemetry = telemetry
             telemetry_ok = True
         else:
@@ -288,6 +296,12 @@ class Px4StandIn:
         """Restart every enabled stream's period at ``t_s`` (phase-align them, for lockstep)."""
         for ep in self.endpoints.values():
             ep.schedule.restart(t_s)
+
+    def drain(self) -> None:
+        """Handle what arrived on every endpoint at the time of the last :meth:`receive`
+        (counts setpoints, answers commands); the commander and the outputs run at the next
+        :meth:`receive`."""
+        self._drain_all()
 
     def wait_for_setpoints(self, after_count: int, timeout_s: float) -> bool:
         """Block (select on all endpoints) until more than ``after_count`` setpoints arrived;

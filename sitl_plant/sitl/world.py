@@ -168,18 +168,35 @@ class WorldCounters:
 
 
 class _Truth:
-    def __init__(self, path: Path) -> None:
+    """The truth log, line-buffered. With ``defer``, rows are kept (as numbers) until
+    :meth:`flush`: the lockstep world formats and writes them while it waits for the
+    companion, off the path from its answer to the next ATTITUDE."""
+
+    MAX_PENDING = 25
+
+    def __init__(self, path: Path, defer: bool = False) -> None:
         path.parent.mkdir(parents=True, exist_ok=True)
         # Open for the world's lifetime (rows arrive one step at a time); close() closes it.
         self._f: IO[str] | None = open(path, "w", buffering=1)  # noqa: SIM115
         self._f.write(",".join(TRUTH_COLUMNS) + "\n")
+        self._defer = defer
+        self._pending: list[list[float]] = []
 
     def row(self, values: list[float]) -> None:
-        if self._f is not None:
-            self._f.write(",".join(repr(float(v)) for v in values) + "\n")
+        if self._f is None:
+            return
+        self._pending.append(values)
+        if not self._defer or len(self._pending) >= self.MAX_PENDING:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._f is not None and self._pending:
+            rows, self._pending = self._pending, []
+            self._f.write("".join(",".join(map(repr, map(float, r))) + "\n" for r in rows))
 
     def close(self) -> None:
         if self._f is not None:
+            self.flush()
             self._f.close()
             self._f = None
 
@@ -208,7 +225,7 @@ class SitlWorld:
         self._step_index = 0
         self._prev_body_v = self.plant.state[BODY_VELOCITY]
         self._telemetry = self._make_telemetry()
-        self._truth = _Truth(config.truth_log) if config.truth_log else None
+        self._truth = _Truth(config.truth_log, defer=config.lockstep) if config.truth_log else None
         self._mav_engaged = False
         self._can_engaged = False
         self._can_after_wait: list[int] | None = None
@@ -394,6 +411,8 @@ class SitlWorld:
         silent for ``peer_timeout_s`` of wall time ends the wait otherwise."""
         assert self.standin is not None
         need_mav, need_can = self._mav_engaged, self._can_engaged and self.drives is not None
+        if self._truth is not None:
+            self._truth.flush()  # the ATTITUDE is out: write while the companion computes
         t0 = time.monotonic()
         deadline = t0 + self.config.peer_timeout_s
         self.counters.lockstep_waits += 1
@@ -442,7 +461,7 @@ class SitlWorld:
                 assert self.drives is not None
                 self.drives.step(t, wait_s=wait)  # sleeps on the bus until a frame comes
                 if not mav_ok:
-                    self.standin.receive(t, self._telemetry)  # drains, same instant
+                    self.standin.drain()  # same instant; the receive after the wait runs the rest
             elif need_mav and not mav_ok:
                 self.standin.wait_for_setpoints(mav_before, wait)
             else:
