@@ -399,6 +399,14 @@ class UnixSocketBus(can.BusABC):
                 raise can.CanOperationError("unixcan: the hub has gone")
             sock = self._peers[0]
             try:
+                sock.send(packet)  # non-blocking: room in the hub's queue (the usual case)
+                return
+            except (BlockingIOError, InterruptedError):
+                pass  # full: wait for room as the timeout allows
+            except OSError:
+                self._drop(sock)
+                raise can.CanOperationError("unixcan: the hub has gone") from None
+            try:
                 sock.settimeout(timeout)
                 sock.send(packet)
             except TimeoutError:
@@ -439,23 +447,25 @@ class UnixSocketBus(can.BusABC):
             self._peers.append(sock)
 
     def _read(self, sock: socket.socket) -> None:
-        try:
-            packet = sock.recv(128)
-        except (BlockingIOError, InterruptedError):
-            return
-        except OSError:
-            packet = b""
-        if not packet:
-            self._drop(sock)
-            return
-        msg = decode_unix_frame(packet, self._path)
-        if msg is None:
-            return
-        if self._listen:  # the hub forwards every peer's frame to the other peers
-            for other in list(self._peers):
-                if other is not sock:
-                    self._forward(other, packet)
-        self._pending.append(msg)
+        """Every packet waiting on ``sock``, in order (one select serves them all)."""
+        while True:
+            try:
+                packet = sock.recv(128)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:
+                packet = b""
+            if not packet:
+                self._drop(sock)
+                return
+            msg = decode_unix_frame(packet, self._path)
+            if msg is None:
+                continue
+            if self._listen:  # the hub forwards every peer's frame to the other peers
+                for other in list(self._peers):
+                    if other is not sock:
+                        self._forward(other, packet)
+            self._pending.append(msg)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         if self._pending:

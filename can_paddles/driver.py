@@ -497,11 +497,7 @@ class PaddleDriver:
         """Snapshot of one drive (``"left"``/``"right"``)."""
         track = self._tracks[Side(side)]
         now = self.clock()
-        measured = (
-            None
-            if track.motor_vel_rev_s is None
-            else motor_rev_s_to_wheel_rad_s(track.motor_vel_rev_s, self.config.gear_ratio, track.direction)
-        )
+        measured = self._measured(track)
         return DriveStatus(
             side=track.side,
             node_id=track.node_id,
@@ -523,8 +519,14 @@ class PaddleDriver:
         )
 
     def measured_wheel_speeds_rad_s(self) -> tuple[float | None, float | None]:
-        """(left, right) wheel speeds from the encoder estimates, rad/s (None before the first)."""
-        return self.status(Side.LEFT).measured_speed_rad_s, self.status(Side.RIGHT).measured_speed_rad_s
+        """(left, right) wheel speeds from the encoder estimates, rad/s (None before the first);
+        ``status(side).measured_speed_rad_s`` of each side."""
+        return self._measured(self._tracks[Side.LEFT]), self._measured(self._tracks[Side.RIGHT])
+
+    def _measured(self, track: _Track) -> float | None:
+        if track.motor_vel_rev_s is None:
+            return None
+        return motor_rev_s_to_wheel_rad_s(track.motor_vel_rev_s, self.config.gear_ratio, track.direction)
 
     def lost_sides(self) -> list[Side]:
         """Drives without a heartbeat for longer than ``lost_timeout_s``."""
