@@ -465,7 +465,11 @@ class CompanionApp:
     def loop(self) -> int:
         """Until the mission ends or a stop is requested; any exception ends in a safe stop."""
         assert self.link is not None
-        wait_s = min(self.period_s / 2.0, 0.005)
+        # Wall clock: wake at least every half period to see a stale link in time. Autopilot
+        # clock (lockstep): staleness is judged on the autopilot's time as messages come, so
+        # a wake-up without input is only for the wall-clock work (dead peer, retries, 1 Hz
+        # heartbeat): a slow or loaded peer then costs no idle wake-ups.
+        wait_s = min(self.period_s / 2.0, 0.005) if self.settings.control.clock == "wall" else 0.02
         while self.state is not State.STOPPED:
             try:
                 if self._stop_requested:

@@ -44,7 +44,7 @@ from typing import IO
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_bridge.px4_modes import OFFBOARD
-from sitl_plant.odrive.emulated import EmulatedDrivePair
+from sitl_plant.odrive.emulated import EmulatedDrive, EmulatedDrivePair
 from sitl_plant.physics.disturbance import Disturbance, DisturbanceSpec
 from sitl_plant.physics.dynamics import (
     BODY_RATES,
@@ -239,6 +239,9 @@ class SitlWorld:
         self._request: ActuatorRequest | None = None
         self._wall0: float | None = None
         self.faults = FaultInjector(config.faults, standin, drives, config.companion_endpoints)
+        self._drive_lr: tuple[EmulatedDrive, EmulatedDrive] | None = (
+            (drives.left, drives.right) if drives is not None else None
+        )
 
     # --- telemetry ------------------------------------------------------------------------
     def _make_telemetry(self) -> VehicleTelemetry:
@@ -513,9 +516,10 @@ class SitlWorld:
         return peers == 0
 
     def _can_counts(self) -> list[int]:
-        if self.drives is None:
+        if self._drive_lr is None:
             return []
-        return [self.drives.input_vel_count(side) for side in ("left", "right")]
+        left, right = self._drive_lr  # drives.input_vel_count("left"), ("right")
+        return [left.input_vel_count, right.input_vel_count]
 
     def pace(self) -> None:
         """Real time (or lockstep with nothing to wait for): sleep until the wall clock
