@@ -27,14 +27,15 @@ def console_command(name: str) -> list[str]:
     """argv that runs console script ``name`` with this interpreter's environment.
 
     With ``CDR_PROFILE_DIR`` set, the plant and the companion run under cProfile and write
-    ``NAME-N.prof`` there when they exit (a measuring aid: cProfile slows every call)."""
+    ``NAME-N.prof`` there when they exit: on the wall clock by default, on each process's CPU
+    time from the mission's start with ``CDR_PROFILE_CLOCK=cpu`` (``sitl_plant.sitl.cpuprofile``).
+    A measuring aid: cProfile slows every call."""
     prof_dir = os.environ.get("CDR_PROFILE_DIR")
     if prof_dir and name in CONSOLE_MODULES:
-        out = Path(prof_dir) / f"{name}-{time.monotonic_ns()}.prof"
-        wrapper = os.environ.get("CDR_PROFILE_WRAPPER")
-        if wrapper:
-            return [sys.executable, wrapper, str(out), CONSOLE_MODULES[name]]
-        return [sys.executable, "-m", "cProfile", "-o", str(out), "-m", CONSOLE_MODULES[name]]
+        out = str(Path(prof_dir) / f"{name}-{time.monotonic_ns()}.prof")
+        if os.environ.get("CDR_PROFILE_CLOCK") == "cpu":
+            return [sys.executable, "-m", "sitl_plant.sitl.cpuprofile", out, CONSOLE_MODULES[name]]
+        return [sys.executable, "-m", "cProfile", "-o", out, "-m", CONSOLE_MODULES[name]]
     exe = Path(sys.executable).with_name(name)
     return [str(exe)] if exe.exists() else [sys.executable, "-m", CONSOLE_MODULES[name]]
 
