@@ -143,8 +143,8 @@ class MavConnection:
             signing.arm_transmitter(self.mav)
         self._parser = self._new_parser()
         self.hot = fastpath.HotDecoder(lambda data: self._parser.parse_buffer(data))
-        """Datagrams of whole unsigned frames: ATTITUDE, LOCAL_POSITION_NED, ATTITUDE_QUATERNION
-        decoded by ``fastpath`` from pymavlink's generated classes, every other frame by the parser."""
+        """Datagrams of whole unsigned frames: the ``fastpath.HOT_RX`` messages decoded by
+        ``fastpath`` from pymavlink's generated classes, every other frame by the parser."""
         self._last_seq: dict[tuple[int, int], int] = {}
         self.tx_muted = False
         """Fault injection (``sitl_plant.sitl.faults``): while True, :meth:`send` drops every

@@ -27,8 +27,8 @@ from typing import Any
 from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator import mavcrc
 
-#: Messages decoded by :class:`HotDecoder`: the telemetry of the control loop (companion side)
-#: and its set-points (autopilot side, e.g. the SITL stand-in).
+#: Messages decoded by :class:`HotDecoder`: the telemetry of the control loop (companion side),
+#: its set-points (autopilot side, e.g. the SITL stand-in) and the other periodic streams.
 HOT_RX: tuple[type[mavlink.MAVLink_message], ...] = (
     mavlink.MAVLink_attitude_message,
     mavlink.MAVLink_local_position_ned_message,
@@ -36,6 +36,11 @@ HOT_RX: tuple[type[mavlink.MAVLink_message], ...] = (
     mavlink.MAVLink_set_actuator_control_target_message,
     mavlink.MAVLink_command_long_message,
     mavlink.MAVLink_set_attitude_target_message,
+    mavlink.MAVLink_highres_imu_message,
+    mavlink.MAVLink_extended_sys_state_message,
+    mavlink.MAVLink_timesync_message,
+    mavlink.MAVLink_servo_output_raw_message,
+    mavlink.MAVLink_actuator_output_status_message,
 )
 #: Messages packed by :func:`pack`: the set-points of the control loop (companion side) and
 #: the periodic telemetry streams (autopilot side, e.g. the SITL stand-in).

@@ -345,6 +345,8 @@ class SitlWorld:
         )
         if self.config.lockstep and att_sent:
             self._lockstep_wait(t, *before)
+        elif self._truth is not None:
+            self._truth.flush()  # no wait at this instant: keep the log current
         if self.standin is not None:
             self._note_answer_delays(att_sent)
         if self.faults.specs:

@@ -161,3 +161,21 @@ def test_companion_heartbeat_loss_is_reported(sim_client):
     assert "Connection to mission computer lost" not in c.texts()
     c.advance(0.2)
     assert "Connection to mission computer lost" in c.texts()
+
+
+def test_com_of_loss_t_set_over_the_link_takes_effect_at_once(sim_client):
+    """The commander's parameters are read again after a PARAM_SET (they are cached between
+    changes): with COM_OF_LOSS_T set to 0.3 s after the commander has run on the default 1 s,
+    the offboard loss comes 0.3 s after the last setpoint."""
+    c = sim_client((1, 15, 2), **SETTLED)
+    c.advance(0.1)  # the commander has run on COM_OF_LOSS_T = 1 s
+    c.send(c.mav.param_set_encode(1, 1, b"COM_OF_LOSS_T", 0.3, M.MAV_PARAM_TYPE_REAL32))
+    c.advance(0.004)
+    assert c.standin.params.get_float("COM_OF_LOSS_T") == pytest.approx(0.3)
+    c.rates_setpoint(0.3)
+    c.set_mode(Px4MainMode.OFFBOARD)
+    c.arm()
+    c.advance(0.3 - 0.004 * 2)
+    assert c.standin.mode == OFFBOARD and not c.standin.failsafe_active
+    c.advance(0.02)
+    assert c.standin.failsafe_active

@@ -89,3 +89,24 @@ def test_lockstep_wait_answers_counts_a_resend_and_sees_the_hang_up():
     assert wall < world.config.peer_timeout_s  # not one peer timeout was waited out
     assert c.extra_wheel_frames == 2  # the one resend, on both sides
     assert not world._mav_engaged and not world._can_engaged
+
+
+def test_deferred_truth_rows_are_the_same_text_and_all_on_disk_at_close(tmp_path):
+    """Lockstep defers the truth log's rows to the wait; what reaches the file is the text the
+    row-at-once log writes, nothing is lost at close, and no more than MAX_PENDING rows wait."""
+    from sitl_plant.sitl.world import TRUTH_COLUMNS, _Truth
+
+    rows = [[k * 0.004 + i * 1e-3 + 1.0 / 3.0 for i in range(len(TRUTH_COLUMNS))] for k in range(60)]
+    now, later = _Truth(tmp_path / "now.csv"), _Truth(tmp_path / "later.csv", defer=True)
+    for k, r in enumerate(rows):
+        now.row(r)
+        later.row(r)
+        if k == 9:
+            later.flush()  # the wait after an ATTITUDE
+        written = len((tmp_path / "later.csv").read_text().splitlines()) - 1
+        assert k + 1 - written <= _Truth.MAX_PENDING
+    later.close()
+    now.close()
+    text = (tmp_path / "later.csv").read_text()
+    assert text == (tmp_path / "now.csv").read_text()
+    assert len(text.splitlines()) == 1 + len(rows)
