@@ -1,93 +1,82 @@
-"""Body-rate step response of PX4's rate loop (as ported into the stand-in) on our water plant.
+"""Body-rate step response on our water plant: real PX4 SITL beside the stand-in's PX4 rate loop.
 
-    .venv/bin/python bench/px4_rate_step.py [--step 0.2] [--axis roll]
+    PX4_SITL_DIR=/path/to/bundle .venv/bin/python bench/px4_rate_step.py \\
+        [--version v1.15.2] [--instance 14] [--step 0.2] [--axis roll --axis pitch --axis yaw] \\
+        [--param MC_ROLLRATE_K=3.43 ...] [--standin-only]
 
-The stand-in's rate loop (``sitl_plant.px4.outputs.RateLoop``: PX4's gyro filters,
-RateControl with PX4's default gains, control allocation with our airframe's CA_ROTOR*
-geometry and THR_MDL_FAC 1) closes the loop on ``WaterSurfacePlant`` at 250 Hz, physics at
-1 kHz, thrust at the paper's operating point (half the weight). For comparison the same step
-through the loop the rig used before (τ = J·k·(ω_sp − ω), k = 20 1/s, the companion's mixer).
-Prints rise time (10 → 90 %) and overshoot of the rate, and the machine's load.
+Roll-, pitch- and yaw-rate steps (``sitl_plant.px4sitl.rate_step``: thrust at half the weight,
+each step held for its window, then reversed) through PX4's own SITL build on our plant as its
+HIL simulator, and through the stand-in's port of the same version's rate loop; both with PX4's
+default gains and filters unless ``--param`` sets others (on both). Prints rise time (10 → 90 %)
+and overshoot side by side, their agreement, and the machine's load (the responses are in
+simulated time and do not depend on it; the wall time does).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import sys
+import tempfile
+import time
+from pathlib import Path
 
-from companion.control.allocation import Wrench, allocate
-from sitl_plant.physics.dynamics import WaterSurfacePlant, initial_state
-from sitl_plant.px4.mixer import airframe_params
-from sitl_plant.px4.outputs import RateLoop
-from sitl_plant.px4.params import ParamStore, default_specs
-from vehicle.geometry import PAPER_TO_PX4_MOTOR
-from vehicle.model import RobotParams
-
-AXES = {"roll": 0, "pitch": 1}
-
-
-def metrics(t: list[float], y: list[float], target: float) -> tuple[float, float]:
-    """(rise time 10-90 % [s], overshoot [% of the step])."""
-    t10 = next(ti for ti, yi in zip(t, y, strict=True) if yi >= 0.1 * target)
-    t90 = next(ti for ti, yi in zip(t, y, strict=True) if yi >= 0.9 * target)
-    return t90 - t10, 100.0 * (max(y) - target) / target
+from sitl_plant.px4sitl.rate_step import (
+    AXES,
+    StepPlan,
+    agreement,
+    format_table,
+    px4_steps,
+    standin_steps,
+    step_metrics,
+)
+from sitl_plant.px4sitl.runner import Px4SitlError, find_build
 
 
-def run(
-    loop: str, axis: int, step: float, duration_s: float = 0.6, version: tuple[int, int, int] = (1, 15, 2)
-) -> tuple[list[float], list[float]]:
-    robot = RobotParams()
-    plant = WaterSurfacePlant(robot, initial_state(0.0, 0.0, 0.0, params=robot))
-    params = ParamStore(default_specs(version), airframe_params(robot))
-    rate_loop = RateLoop(params, 250.0)
-    t_max = 4.0 * robot.thrust_coeff_n_s2 * robot.rotor_speed_max_rad_s**2
-    thrust = robot.lift_fraction * robot.mass_kg * robot.gravity_m_s2 / t_max
-    h = 1e-3
-    ts, ys = [], []
-    rotors = [0.0] * 4
-    for k in range(int(duration_s / h)):
-        t = k * h
-        s = plant.state
-        sp = [0.0, 0.0, 0.0]
-        if t >= 0.1:
-            sp[axis] = step
-        if k % 4 == 0:
-            if loop == "px4":
-                rate_loop.step(t, (s[9], s[10], s[11]), (sp[0], sp[1], sp[2]), thrust, landed=False)
-                norm = rate_loop.motors
-                rotors = [norm[PAPER_TO_PX4_MOTOR[i]] * robot.rotor_speed_max_rad_s for i in range(4)]
-            else:
-                w = Wrench(
-                    thrust * t_max, robot.m11 * 20.0 * (sp[0] - s[9]), robot.m22 * 20.0 * (sp[1] - s[10]), 0.0
-                )
-                rotors = list(allocate(w, robot).speeds.rotors_rad_s)
-        plant.set_commands(rotors, [0.0, 0.0])
-        plant.step(h, [0.0] * 6)
-        if t >= 0.1:
-            ts.append(t - 0.1)
-            ys.append(plant.state[9 + axis])
-    return ts, ys
+def _param(text: str) -> tuple[str, float]:
+    name, _, value = text.partition("=")
+    return name, float(value)
 
 
-def main() -> int:
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--version", default="v1.15.2", help="PX4 version (bundle folder) and the emulated one")
+    ap.add_argument("--instance", type=int, default=14, help="PX4 SITL instance (ports + i)")
     ap.add_argument("--step", type=float, default=0.2, help="rate step, rad/s")
-    ap.add_argument("--axis", choices=sorted(AXES), default="roll")
-    a = ap.parse_args()
+    ap.add_argument("--axis", action="append", choices=AXES, help="axes (default all three)")
+    ap.add_argument("--param", type=_param, action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--standin-only", action="store_true", help="no real PX4")
+    a = ap.parse_args(argv)
+    plan = StepPlan(step_rad_s=a.step, axes=tuple(a.axis or AXES))
+    extra = dict(a.param)
+    version = tuple(int(x) for x in a.version.lstrip("v").split("."))
     print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    for loop in ("px4", "previous"):
-        t, y = run(loop, AXES[a.axis], a.step)
+    rows = []
+    standin = {ax: step_metrics(tr) for ax, tr in standin_steps(plan, version, extra).items()}  # type: ignore[arg-type]
+    real = {}
+    if not a.standin_only:
         try:
-            rise, over = metrics(t, y, a.step)
-            print(
-                f"{loop:9s} {a.axis} rate step {a.step} rad/s: rise {rise * 1e3:.1f} ms, "
-                f"overshoot {over:.1f} %, at 0.5 s {y[-1]:.4f} rad/s"
-            )
-        except StopIteration:
-            print(
-                f"{loop:9s} {a.axis} rate step {a.step} rad/s: never reaches 90 % in {t[-1]:.2f} s "
-                f"(peak {max(y):.4f}, end {y[-1]:.4f} rad/s)"
-            )
+            build = find_build(a.version)
+        except Px4SitlError as e:
+            print(f"px4_rate_step: {e}", file=sys.stderr)
+            return 2
+        t0 = time.monotonic()
+        with tempfile.TemporaryDirectory() as tmp:
+            traces = px4_steps(build, plan, Path(tmp) / "px4", a.instance, extra)
+        real = {ax: step_metrics(tr) for ax, tr in traces.items()}
+        print(f"real PX4 {build.version}: {time.monotonic() - t0:.0f} s wall")
+    for ax in plan.axes:
+        if ax in real:
+            rows.append((f"PX4 {a.version} SITL", ax, real[ax]))
+        rows.append((f"stand-in {a.version}", ax, standin[ax]))
+    print(f"step {a.step} rad/s, params {extra or 'PX4 defaults'} (+ airframe)")
+    for line in format_table(rows):
+        print(line)
+    for ax in real:
+        rise, over = agreement(standin[ax], real[ax])
+        rise_txt = "n/a" if rise is None else f"{100 * rise:.1f} %"
+        print(f"agreement {ax:5s}: rise {rise_txt}, overshoot {over:.1f} points of the step")
+    print(f"load average: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 

@@ -22,7 +22,14 @@ rates (any version)
     MC_YAWRATE_K = 0 and MC_YAWRATE_FF = 0: the paddle wheels yaw the robot and the rotors'
     yaw torque is held at zero (``companion.control.allocation``), so PX4's yaw-rate loop must
     not drive the rotors' yaw (its gains are K·P, K·I, K·D and FF,
-    ``MulticopterRateControl::parameters_updated``).
+    ``MulticopterRateControl::parameters_updated``). And the roll and pitch loops stiff enough
+    for this airframe: PX4's default gains (P 0.15 normalised torque per rad/s) suit a light
+    quadrotor; on ours (J ≈ 0.09 kg·m² with the water's added inertia, one unit of PX4's
+    normalised roll/pitch torque ≈ 7.1 N·m) they close the rate loop at ≈ 12 rad/s, too slow for
+    the companion's attitude laws, whose rate commands then lag (the circle converges seconds
+    late). The check needs K·P·τ_unit / J ≥ ``rate_loop_bandwidth_rad_s`` (40 rad/s) per axis,
+    and fixes MC_ROLLRATE_K / MC_PITCHRATE_K (K scales P, I and D alike, so the loop's shape
+    stays PX4's).
 
 Every profile: COM_DISARM_PRFLT < 0 and COM_DISARM_LAND ≤ 0. On water PX4's land detector
 (``MulticopterLandDetector.cpp``, ``Commander::handleAutoDisarm``) either never sees a takeoff
@@ -37,10 +44,11 @@ every fixable item (PARAM_SET, read back) on a disarmed vehicle only.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -48,6 +56,7 @@ from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig, planned
 from mavlink_bridge.budget import frame_bytes
 from mavlink_bridge.params import ParamClient, ParamError, ParamValue
 from mavlink_bridge.profiles import SetpointProfile
+from vehicle.model import RobotParams
 
 ACTUATOR_SET_FUNCTIONS = (301, 302, 303, 304)
 CBRK_RATE_CTRL_KEY = 140253
@@ -91,6 +100,27 @@ class PreflightSettings:
     mavlink_instance: int = 1  # MAV_1_* = TELEM2 on a Pixhawk
     control_rate_hz: float = 250.0
     local_position_rate_hz: float = 50.0
+    model: RobotParams = field(default_factory=RobotParams)
+    rate_loop_bandwidth_rad_s: float = 40.0
+    """rates: the least K·P·τ_unit / J of PX4's roll and pitch rate loops, rad/s."""
+
+
+def torque_per_unit_nm(model: RobotParams) -> float:
+    """N·m of roll (or pitch) torque per unit of PX4's normalised torque on our quad X.
+
+    PX4's allocation (``ControlAllocationPseudoInverse::normalizeControlAllocationMatrix``)
+    scales the roll and pitch columns of the pseudo-inverse so that one unit moves each rotor by
+    ±√2/2 of its thrust range; with rotors at (±a, ±a) m of thrust C_T·ω_max² that is
+    4 · (√2/2) · C_T·ω_max² · a = 2√2 · C_T·ω_max² · a (THR_MDL_FAC 1 makes thrust linear in the
+    allocation's output)."""
+    return 2.0 * math.sqrt(2.0) * model.thrust_coeff_n_s2 * model.rotor_speed_max_rad_s**2 * model.arm_m
+
+
+def rate_loop_k(model: RobotParams, axis: str, p_gain: float, bandwidth_rad_s: float) -> float:
+    """MC_{axis}RATE_K that makes PX4's rate loop K·P·τ_unit / J = ``bandwidth_rad_s`` on ``model``
+    (``axis`` ROLL or PITCH; J with the water's added inertia)."""
+    inertia = model.m11 if axis == "ROLL" else model.m22
+    return inertia * bandwidth_rad_s / (p_gain * torque_per_unit_nm(model))
 
 
 @dataclass(frozen=True, slots=True)
@@ -278,6 +308,29 @@ def evaluate(
                 Failure(
                     f"{name} = {value:g}: outside PX4's range {span}; set {name} {default:g} (PX4's default)",
                     ((name, default),),
+                )
+            )
+    rate_k_max = RATE_LOOP_RANGES["MC_ROLLRATE_K"][1] or math.inf
+    for axis in ("ROLL", "PITCH"):
+        p_name, k_name = f"MC_{axis}RATE_P", f"MC_{axis}RATE_K"
+        p_gain, k_gain = params.get(p_name), params.get(k_name)
+        if p_gain is None or k_gain is None or float(p_gain) <= 0.0:
+            continue
+        inertia = settings.model.m11 if axis == "ROLL" else settings.model.m22
+        bw = float(k_gain) * float(p_gain) * torque_per_unit_nm(settings.model) / inertia
+        need = settings.rate_loop_bandwidth_rad_s
+        if bw < need * 0.99:
+            k_need = round(rate_loop_k(settings.model, axis, float(p_gain), need), 2)
+            k_fix = min(k_need, rate_k_max)
+            more = f" (PX4's maximum; {k_need:g} needed: raise {p_name} too)" if k_need > k_fix else ""
+            out.append(
+                Failure(
+                    f"{k_name} = {float(k_gain):g} (with {p_name} {float(p_gain):g}): PX4's "
+                    f"{axis.lower()}-rate loop on this airframe (J {inertia:.3f} kg·m², "
+                    f"{torque_per_unit_nm(settings.model):.2f} N·m per unit torque) closes at "
+                    f"{bw:.1f} rad/s, the companion's attitude laws need ≥ {need:g} rad/s; "
+                    f"set {k_name} {k_fix:g}{more}",
+                    ((k_name, k_fix),),
                 )
             )
     for name in ROTOR_YAW_ZERO:

@@ -10,8 +10,10 @@ parameters and logs stay in ``WORKDIR``.
 Ports of PX4 SITL instance ``i`` (``px4-rc.mavlink``): the GCS link listens on UDP 18570 + i and
 sends to 14550 (every instance: it is started without ``-o``) until a ground station has sent it a
 datagram, then answers that address; the onboard (companion) link listens on 14580 + i and sends
-to 14540 + i; an external simulator (``-m none_iris``; ``iris`` on 1.13) is a TCP server on
-4560 + i. The instance's MAVLink system id is i + 1 (``rcS``: ``MAV_SYS_ID $((px4_instance+1))``).
+to 14540 + i (to 14549 for every instance above 9: ``[ "$px4_instance" -gt 9 ] &&
+udp_offboard_port_remote=14549``), likewise until it has heard a datagram; an external
+simulator (``-m none_iris``; ``iris`` on 1.13) is a TCP server on 4560 + i. The instance's
+MAVLink system id is i + 1 (``rcS``: ``MAV_SYS_ID $((px4_instance+1))``).
 """
 
 from __future__ import annotations
@@ -73,7 +75,8 @@ class Px4Ports:
 
     @property
     def onboard_remote(self) -> int:
-        return 14540 + self.instance
+        """Where PX4 sends its onboard link until it hears a datagram (shared 14549 above 9)."""
+        return 14540 + self.instance if self.instance <= 9 else 14549
 
     @property
     def gcs_px4(self) -> int:

@@ -277,20 +277,29 @@ def airframe_params(params: RobotParams, actuator_set: bool = False) -> dict[str
 
 
 class CompanionRelay:
-    """A UDP forwarder on PX4's onboard link: PX4 (14580 + i → 14540 + i) ⇄ the companion.
+    """A UDP forwarder on PX4's onboard link: PX4 (14580 + i → 14540 + i, 14549 above 9) ⇄ the companion.
 
-    It binds 14540 + i (where PX4 sends), forwards every datagram to the companion's UDP port
-    and the companion's replies back to 14580 + i, unchanged. It parses both directions only to
-    see PX4's ATTITUDE (the companion's control clock), PX4's HEARTBEAT (armed, mode) and the
+    It binds 14540 + i (where PX4 sends) for instances 0–9, forwards every datagram to the
+    companion's UDP port and the companion's replies back to 14580 + i, unchanged. Above 9
+    PX4 sends to 14549, shared by all of them (``px4-rc.mavlink``); the relay then binds a free
+    port and sends PX4 a one-byte datagram (which PX4's MAVLink parser discards) every
+    ``KNOCK_INTERVAL_S`` until PX4 answers: PX4 answers the first address it hears from
+    (``mavlink_receiver.cpp``, "partner IP"). It parses both directions only to see PX4's
+    ATTITUDE (the companion's control clock), PX4's HEARTBEAT (armed, mode) and the
     companion's setpoints, for the lockstep handshake.
     """
+
+    KNOCK_INTERVAL_S = 0.5
 
     def __init__(self, instance: int, companion_port: int, host: str = "127.0.0.1") -> None:
         self.px4_addr = (host, 14580 + instance)
         self.companion_addr = (host, companion_port)
         self.px4_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.px4_sock.bind((host, 14540 + instance))
+        self.px4_sock.bind((host, 14540 + instance if instance <= 9 else 0))
         self.px4_sock.setblocking(False)
+        self._knock = instance > 9
+        self._knocked_at = -math.inf
+        self.heard_px4 = False
         self.comp_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.comp_sock.bind((host, 0))
         self.comp_sock.setblocking(False)
@@ -306,12 +315,16 @@ class CompanionRelay:
         self.last_attitude_ms: int | None = None
 
     def pump(self) -> None:
-        """Forward everything pending, both ways."""
+        """Forward everything pending, both ways (and knock on PX4 until it has answered)."""
+        if self._knock and not self.heard_px4 and time.monotonic() - self._knocked_at > self.KNOCK_INTERVAL_S:
+            self._knocked_at = time.monotonic()
+            self.px4_sock.sendto(b"\x00", self.px4_addr)
         while True:
             try:
                 data = self.px4_sock.recv(65535)
             except BlockingIOError:
                 break
+            self.heard_px4 = True
             self.comp_sock.sendto(data, self.companion_addr)
             self.forwarded[0] += 1
             for msg in self._from_px4.parse_buffer(data) or []:

@@ -94,12 +94,18 @@ def test_legacy_needs_lockdown_or_the_rate_controller_breaker() -> None:
     assert [f.fix for f in alloc] == [(("SYS_CTRL_ALLOC", 0),)]
 
 
+#: PX4's rate-loop defaults with what the rates profile sets on our airframe.
+RATES_OK = {n: d for n, (_, _, d) in preflight.RATE_LOOP_RANGES.items()} | {
+    "COM_DISARM_PRFLT": -1.0,
+    "COM_DISARM_LAND": -1.0,
+    "MC_YAWRATE_K": 0.0,
+    "MC_ROLLRATE_K": 3.43,
+    "MC_PITCHRATE_K": 3.17,
+}
+
+
 def test_rates_out_of_range_gain_is_refused_and_defaults_with_no_rotor_yaw_pass() -> None:
-    defaults = {n: d for n, (_, _, d) in preflight.RATE_LOOP_RANGES.items()} | {
-        "COM_DISARM_PRFLT": -1.0,
-        "COM_DISARM_LAND": -1.0,
-        "MC_YAWRATE_K": 0.0,
-    }
+    defaults = RATES_OK
     assert evaluate(SetpointProfile.RATES, V115, defaults) == []
     fails = evaluate(SetpointProfile.RATES, V115, {**defaults, "MC_ROLLRATE_P": 0.9})
     assert len(fails) == 1 and "set MC_ROLLRATE_P 0.15" in fails[0].line
@@ -110,14 +116,37 @@ def test_rates_refuses_px4s_yaw_rate_loop_on_the_rotors(name: str, value: float)
     """The paddles yaw the robot; the rotors' yaw torque is held at zero (allocation). PX4's yaw
     gains are K·P, K·I, K·D plus FF (MulticopterRateControl.cpp, parameters_updated): K = 0 and
     FF = 0 leave its yaw-rate loop no torque. PX4's default K = 1 is refused with the fix."""
-    ok = {n: d for n, (_, _, d) in preflight.RATE_LOOP_RANGES.items()} | {
-        "COM_DISARM_PRFLT": -1.0,
-        "COM_DISARM_LAND": -1.0,
-        "MC_YAWRATE_K": 0.0,
-    }
-    fails = evaluate(SetpointProfile.RATES, V115, {**ok, name: value})
+    fails = evaluate(SetpointProfile.RATES, V115, {**RATES_OK, name: value})
     assert [f.fix for f in fails] == [((name, 0.0),)]
     assert f"set {name} 0" in fails[0].line
+
+
+def test_torque_unit_is_that_of_px4s_allocation_on_our_airframe() -> None:
+    """One unit of PX4's normalised roll/pitch torque, as the stand-in's port of PX4's allocation
+    (ControlAllocationPseudoInverse.cpp) mixes it for our CA_ROTOR* geometry, in N·m."""
+    from sitl_plant.px4.mixer import ControlAllocation, airframe_params, geometry_from_params
+    from sitl_plant.px4.params import ParamStore, default_specs
+    from vehicle.model import RobotParams
+
+    model = RobotParams()
+    rotors = geometry_from_params(ParamStore(default_specs(V115), airframe_params(model)))
+    motors = ControlAllocation(rotors).allocate((0.1, 0.0, 0.0), 0.5)
+    roll_nm = sum(r.ct * r.py * u for r, u in zip(rotors, motors, strict=True))
+    assert abs(roll_nm) / 0.1 == pytest.approx(preflight.torque_per_unit_nm(model), rel=1e-9)
+
+
+def test_rates_refuses_px4s_default_roll_and_pitch_gains_on_our_airframe() -> None:
+    """PX4's default K = 1 (P 0.15) closes the rate loop at ≈ 12 rad/s on our inertia; the fix is
+    the K that gives 40 rad/s with the vehicle's own P; a stiffer K, or a larger P, passes."""
+    fails = evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_K": 1.0, "MC_PITCHRATE_K": 1.0})
+    assert [f.fix for f in fails] == [(("MC_ROLLRATE_K", 3.43),), (("MC_PITCHRATE_K", 3.17),)]
+    assert "closes at 11.7 rad/s" in fails[0].line
+    assert evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_K": 4.0}) == []
+    soft_p = evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_P": 0.1})
+    assert [f.fix for f in soft_p] == [(("MC_ROLLRATE_K", 5.0),)]  # 5.15 needed: PX4's K ≤ 5
+    assert (
+        evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_P": 0.3, "MC_ROLLRATE_K": 1.72}) == []
+    )
 
 
 @pytest.mark.skipif(not list_builds(), reason=f"no PX4 SITL build ({ENV_VAR} unset or empty)")
