@@ -44,6 +44,8 @@ AXES = ("roll", "pitch", "yaw")
 RATES_ONLY_MASK = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 #: PX4 parameters both loops get for the step, besides the airframe: no land-detector disarm.
 STEP_PARAMS: dict[str, ParamValue] = {"COM_DISARM_PRFLT": -1.0, "COM_DISARM_LAND": -1.0}
+#: PX4 time to stay disarmed after setting the airframe, µs (two of the allocator's 1 s polls).
+ALLOCATOR_SETTLE_US = 2_500_000
 
 
 def half_weight_thrust(robot: RobotParams) -> float:
@@ -98,7 +100,8 @@ class StepTrace:
 
 @dataclass(frozen=True, slots=True)
 class StepMetrics:
-    """Rise time 10 → 90 % of the step, s (None: 90 % not reached in the window); overshoot, %
+    """Rise time 10 → 90 % of the step, s (crossings interpolated between samples; None: 90 %
+    not reached in the window); overshoot, %
     of the step (peak − step, negative when the peak stays below); peak and final rate, rad/s."""
 
     rise_s: float | None
@@ -107,11 +110,23 @@ class StepMetrics:
     final_rad_s: float
 
 
+def crossing_s(t_s: tuple[float, ...], y: tuple[float, ...], level: float) -> float | None:
+    """First time ``y`` reaches ``level`` (a fraction of the step, y normalised), linearly
+    interpolated between the samples around it (the samples are one 4 ms sensor step apart)."""
+    for i, yi in enumerate(y):
+        if yi >= level:
+            if i == 0 or y[i] == y[i - 1]:
+                return t_s[i]
+            return t_s[i - 1] + (level - y[i - 1]) / (y[i] - y[i - 1]) * (t_s[i] - t_s[i - 1])
+    return None
+
+
 def step_metrics(trace: StepTrace) -> StepMetrics:
     s = trace.step_rad_s
     pairs = list(zip(trace.t_s, trace.rate_rad_s, strict=True))
-    t10 = next((t for t, y in pairs if y / s >= 0.1), None)
-    t90 = next((t for t, y in pairs if y / s >= 0.9), None)
+    norm = tuple(y / s for y in trace.rate_rad_s)
+    t10 = crossing_s(trace.t_s, norm, 0.1)
+    t90 = crossing_s(trace.t_s, norm, 0.9)
     peak = max(y / s for _, y in pairs) * s
     rise = None if t10 is None or t90 is None else t90 - t10
     return StepMetrics(rise, 100.0 * (peak - s) / s, peak, trace.rate_rad_s[-1])
@@ -276,6 +291,13 @@ def px4_steps(
                 client = ParamClient(link)
                 for name, value in step_params(robot, extra).items():
                     client.set(name, value)
+                # PX4's control allocator takes changed parameters only while disarmed, at most
+                # once a second (ControlAllocator::Run: ``_parameter_update_sub.updated() &&
+                # !_armed``, a 1 s SubscriptionInterval): armed sooner, it keeps none_iris's
+                # geometry (seen: the yaw loop then runs with the opposite KM signs and diverges).
+                t_set = sim.time_usec
+                if not link.wait_until(lambda: sim.time_usec > t_set + ALLOCATOR_SETTLE_US, 60.0):
+                    raise RuntimeError("PX4's clock did not advance after the parameters were set")
                 deadline = time.monotonic() + timeout_s
                 while time.monotonic() < deadline and driver.error is None:
                     st = link.state
@@ -314,5 +336,5 @@ def agreement(a: StepMetrics, b: StepMetrics) -> tuple[float | None, float]:
     """(|Δ rise| / rise of ``b``, None if either never rose; |Δ overshoot| in % of the step).
     The overshoot is compared in points of the step, not relative to itself, since it may be
     near zero (a peak below the step)."""
-    rise = None if a.rise_s is None or b.rise_s is None else abs(a.rise_s - b.rise_s) / b.rise_s
+    rise = None if a.rise_s is None or not b.rise_s else abs(a.rise_s - b.rise_s) / b.rise_s
     return rise, abs(a.overshoot_pct - b.overshoot_pct)
