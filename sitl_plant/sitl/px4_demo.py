@@ -53,6 +53,8 @@ from vehicle.model import RobotParams
 GCS_SYSID = 255
 GCS_COMPID = 190
 LOCKSTEP_REFUSAL = "not supported with lockstep enabled"
+#: PX4 time the demo leaves PX4 disarmed after setting the airframe (two allocator polls), s.
+ALLOCATOR_SETTLE_S = 2.5
 
 
 def gcs_link(px4: Px4Sitl) -> AutopilotLink:
@@ -98,6 +100,23 @@ def set_ekf_origin(
     if not ok:
         raise RuntimeError(f"PX4 did not move its local origin to the plant's (local position {local()})")
     return {"local_before_m": before, "local_after_m": local()}
+
+
+def wait_px4_time(link: AutopilotLink, seconds: float, timeout_s: float = 60.0) -> None:
+    """Wait until PX4's clock (ATTITUDE.time_boot_ms on the GCS link) has advanced ``seconds``.
+
+    PX4's control allocator takes changed CA_* parameters only while disarmed, at most once a
+    second (``ControlAllocator::Run``: ``_parameter_update_sub.updated() && !_armed``); armed
+    sooner it keeps the model's geometry."""
+
+    def boot_ms() -> int | None:
+        m = link.latest.get("ATTITUDE")
+        return None if m is None else int(m.time_boot_ms)
+
+    link.wait_until(lambda: boot_ms() is not None, timeout_s)
+    t0 = boot_ms()
+    if t0 is None or not link.wait_until(lambda: (boot_ms() or 0) >= t0 + seconds * 1e3, timeout_s):
+        raise RuntimeError(f"PX4's clock did not advance {seconds:g} s after the airframe parameters")
 
 
 def statustexts(msgs: list[Any]) -> list[str]:
@@ -267,6 +286,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
                 client.set(name, value)
             except ParamError as e:
                 raise RuntimeError(f"--px4-param: {e}") from None
+        wait_px4_time(gcs, ALLOCATOR_SETTLE_S)
         result["px4_params_set"] = dict(args.px4_param)
         result["companion_set"] = list(args.companion_set)
         result["sensor_hz"] = args.sensor_hz
@@ -418,6 +438,16 @@ def main(argv: list[str] | None = None) -> int:
         f"SITL demo with PX4 {summary['px4_version']} ({summary['profile']}, instance {summary['instance']})"
     )
     if not summary.get("flown"):
+        refusal = summary.get("px4_log_lockstep_refusal") or []
+        if refusal:
+            print(f"  PX4 refused SET_ACTUATOR_CONTROL_TARGET: {refusal[0].strip()}")
+            print(
+                "  actuator-legacy cannot fly on PX4's lockstep SITL (mavlink_receiver.cpp); it needs "
+                "a flight controller with PX4 <= 1.13 or a 1.13 SITL built without lockstep "
+                "(docs/px4.md)"
+            )
+        elif summary.get("profile") == "actuator-legacy":
+            print("  PX4's log has no refusal of SET_ACTUATOR_CONTROL_TARGET; not flown")
         for k in (
             "preflight_before",
             "preflight_apply",

@@ -1,0 +1,124 @@
+"""``sitl-demo --px4``: companion ⇄ real PX4 SITL ⇄ our water plant (lockstep), judged as the
+stand-in demo is (error after 20 s ≤ 0.1 m; roll ±0.209 rad, pitch −0.262…0.087 rad,
+|r| ≤ 0.3 rad/s, from the plant's truth on the companion's mission clock).
+
+Needs ``PX4_SITL_DIR`` (skipped with the reason otherwise). Each case runs the demo once (a
+60 s mission: 1.5–3.5 min wall on a loaded 2-core machine) and the tests read its summary.
+Instances 12 and 13 (ports offset by them; 12–14 are reserved for these and the rate-step test).
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
+
+BUILDS = {b.version for b in list_builds()}
+DEMO_TIMEOUT_S = 900.0
+#: The yaw limit is broken on real PX4 in every run measured (max |r| 0.33–1.44 rad/s): PX4
+#: low-passes its gyro (IMU_GYRO_CUTOFF 40 Hz, ≈ 4–6 ms of delay) and the companion's AISMBC yaw
+#: law on the paddle wheels tolerates less than about 3 ms of measurement delay (docs/px4.md §6).
+#: The yaw law is being reworked in companion/control; this marker flips when that lands.
+YAW_LIMIT_XFAIL = pytest.mark.xfail(
+    strict=True,
+    reason="yaw-rate limit broken on real PX4 (max |r| 0.33-1.44 rad/s vs 0.3): PX4's gyro filter "
+    "lag in the companion's AISMBC yaw loop",
+)
+
+
+def run_demo(version: str, profile: str, instance: int, out: Path) -> tuple[int, dict[str, Any], str]:
+    """The demo as a user runs it (no experiment options); (exit code, summary, stdout)."""
+    if version not in BUILDS:
+        pytest.skip(f"no PX4 {version} SITL build ({ENV_VAR} unset or without it)")
+    summary = out / "summary.json"
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_plant.sitl.px4_demo",
+        "--px4",
+        "--px4-version",
+        version,
+        "--profile",
+        profile,
+        "--px4-instance",
+        str(instance),
+        "--out",
+        str(out),
+        "--summary-json",
+        str(summary),
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=DEMO_TIMEOUT_S, check=False)
+    data = json.loads(summary.read_text()) if summary.exists() else {}
+    return proc.returncode, data, proc.stdout + proc.stderr
+
+
+def flown(version: str, profile: str, instance: int, tmp: Path) -> dict[str, Any]:
+    code, summary, text = run_demo(version, profile, instance, tmp)
+    assert summary.get("flown"), f"exit {code}:\n{text[-3000:]}"
+    return summary
+
+
+@pytest.fixture(scope="module")
+def actuator_set_1_15(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return flown("v1.15.2", "actuator-set", 12, tmp_path_factory.mktemp("demo-as-1152"))
+
+
+@pytest.fixture(scope="module")
+def rates_1_15(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    return flown("v1.15.2", "rates", 13, tmp_path_factory.mktemp("demo-rates-1152"))
+
+
+CASES = ["actuator_set_1_15", "rates_1_15"]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_px4_demo_tracks_the_circle_within_a_decimetre_after_20_s(
+    case: str, request: pytest.FixtureRequest
+) -> None:
+    s = request.getfixturevalue(case)
+    assert s["stopped_early"] is None
+    assert s["max_position_error_after_20s_m"] <= 0.1
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, request: pytest.FixtureRequest) -> None:
+    s = request.getfixturevalue(case)
+    assert s["roll_limit_kept"], s["max_abs_roll_rad"]
+    assert s["pitch_limit_kept"]
+
+
+@YAW_LIMIT_XFAIL
+@pytest.mark.parametrize("case", CASES)
+def test_px4_demo_keeps_the_yaw_rate_limit(case: str, request: pytest.FixtureRequest) -> None:
+    s = request.getfixturevalue(case)
+    assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s"
+
+
+def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(rates_1_15: dict[str, Any]) -> None:
+    """The rates profile's pre-flight apply sets PX4's roll/pitch K for our inertia and turns
+    PX4's yaw-rate loop off the rotors; the check passes after it."""
+    applied = " ".join(rates_1_15["preflight_apply"])
+    for item in ("set MC_ROLLRATE_K 3.43", "set MC_PITCHRATE_K 3.17", "set MC_YAWRATE_K 0.0"):
+        assert item in applied
+    assert rates_1_15["preflight_after"] == []
+
+
+def test_px4_demo_reports_px4_1_13s_lockstep_refusal_of_actuator_legacy(tmp_path: Path) -> None:
+    """PX4 1.13 lockstep SITL refuses SET_ACTUATOR_CONTROL_TARGET (mavlink_receiver.cpp): the demo
+    says so and what to use instead, exits 3 (not flown), and does not crash."""
+    code, summary, text = run_demo("v1.13.3", "actuator-legacy", 12, tmp_path)
+    assert code == 3, text[-3000:]
+    assert summary["flown"] is False
+    assert any(
+        "SET_ACTUATOR_CONTROL_TARGET not supported with lockstep enabled" in ln
+        for ln in summary["px4_log_lockstep_refusal"]
+    )
+    assert "PX4 refused SET_ACTUATOR_CONTROL_TARGET" in text
+    assert "Traceback" not in text
