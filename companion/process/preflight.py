@@ -102,7 +102,9 @@ class PreflightSettings:
     local_position_rate_hz: float = 50.0
     model: RobotParams = field(default_factory=RobotParams)
     rate_loop_bandwidth_rad_s: float = 40.0
-    """rates: the least K·P·τ_unit / J of PX4's roll and pitch rate loops, rad/s."""
+    """rates: the least K·P·τ_unit / J of PX4's roll and pitch rate loops, rad/s: five times the
+    bandwidth of the attitude references the companion's laws track (control.ref_filter_rad_s,
+    8 rad/s), the usual separation of an inner loop from the loop around it."""
 
 
 def torque_per_unit_nm(model: RobotParams) -> float:
