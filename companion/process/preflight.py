@@ -28,8 +28,11 @@ rates (any version)
     normalised roll/pitch torque ≈ 7.1 N·m) they close the rate loop at ≈ 12 rad/s, too slow for
     the companion's attitude laws, whose rate commands then lag (the circle converges seconds
     late). The check needs K·P·τ_unit / J ≥ ``rate_loop_bandwidth_rad_s`` (40 rad/s) per axis,
-    and fixes MC_ROLLRATE_K / MC_PITCHRATE_K (K scales P, I and D alike, so the loop's shape
-    stays PX4's).
+    and fixes MC_ROLLRATE_K / MC_PITCHRATE_K (K scales P, I and D alike); and the integrator's
+    corner I/P at least 1/``rate_loop_integral_ratio`` (1/9) of that bandwidth, PX4's own
+    defaults' proportion on this airframe, fixing MC_ROLLRATE_I / MC_PITCHRATE_I (the
+    integrator holds the hull's restoring moment, which the companion's torque laws compensate
+    from their model and PX4 cannot).
 
 Every profile: COM_DISARM_PRFLT < 0 and COM_DISARM_LAND ≤ 0. On water PX4's land detector
 (``MulticopterLandDetector.cpp``, ``Commander::handleAutoDisarm``) either never sees a takeoff
@@ -105,6 +108,11 @@ class PreflightSettings:
     """rates: the least K·P·τ_unit / J of PX4's roll and pitch rate loops, rad/s: five times the
     bandwidth of the attitude references the companion's laws track (control.ref_filter_rad_s,
     8 rad/s), the usual separation of an inner loop from the loop around it."""
+    rate_loop_integral_ratio: float = 9.0
+    """rates: the integrator's corner I/P of PX4's roll and pitch loops must be at least
+    ``rate_loop_bandwidth_rad_s`` / this: PX4's default gains have ≈ 9 on this airframe
+    (11.7 rad/s over 1.33 rad/s); K scales P and I alike, so a stiffer loop keeps the corner
+    at 1.33 rad/s unless I follows."""
 
 
 def torque_per_unit_nm(model: RobotParams) -> float:
@@ -300,11 +308,15 @@ def evaluate(
         preflight_disarm()
         return out
 
+    def in_range(name: str, value: float) -> bool:
+        lo, hi, _ = RATE_LOOP_RANGES[name]
+        return lo <= value and (hi is None or value <= hi)
+
     for name, (lo, hi, default) in RATE_LOOP_RANGES.items():
         if missing(name):
             continue
         value = float(params[name] or 0.0)
-        if value < lo or (hi is not None and value > hi):
+        if not in_range(name, value):
             span = f"[{lo:g}, {hi:g}]" if hi is not None else f"≥ {lo:g}"
             out.append(
                 Failure(
@@ -316,8 +328,12 @@ def evaluate(
     for axis in ("ROLL", "PITCH"):
         p_name, k_name = f"MC_{axis}RATE_P", f"MC_{axis}RATE_K"
         p_gain, k_gain = params.get(p_name), params.get(k_name)
-        if p_gain is None or k_gain is None or float(p_gain) <= 0.0:
-            continue
+        if (
+            p_gain is None
+            or k_gain is None
+            or not all(in_range(n, float(v)) for n, v in ((p_name, p_gain), (k_name, k_gain)))
+        ):
+            continue  # missing or outside PX4's range: that failure first
         inertia = settings.model.m11 if axis == "ROLL" else settings.model.m22
         bw = float(k_gain) * float(p_gain) * torque_per_unit_nm(settings.model) / inertia
         need = settings.rate_loop_bandwidth_rad_s
@@ -333,6 +349,22 @@ def evaluate(
                     f"{bw:.1f} rad/s, the companion's attitude laws need ≥ {need:g} rad/s; "
                     f"set {k_name} {k_fix:g}{more}",
                     ((k_name, k_fix),),
+                )
+            )
+        i_name, i_gain = f"MC_{axis}RATE_I", params.get(f"MC_{axis}RATE_I")
+        if i_gain is None:
+            continue
+        corner = float(i_gain) / float(p_gain)
+        corner_need = need / settings.rate_loop_integral_ratio
+        if corner < corner_need * 0.99:
+            i_fix = round(float(p_gain) * corner_need, 3)
+            out.append(
+                Failure(
+                    f"{i_name} = {float(i_gain):g} (with {p_name} {float(p_gain):g}): the integrator's "
+                    f"corner I/P = {corner:.2f} rad/s is below 1/{settings.rate_loop_integral_ratio:g} "
+                    f"of the loop's {need:g} rad/s (PX4's defaults' proportion); it holds "
+                    f"the hull's restoring moment too slowly; set {i_name} {i_fix:g}",
+                    ((i_name, i_fix),),
                 )
             )
     for name in ROTOR_YAW_ZERO:

@@ -101,6 +101,8 @@ RATES_OK = {n: d for n, (_, _, d) in preflight.RATE_LOOP_RANGES.items()} | {
     "MC_YAWRATE_K": 0.0,
     "MC_ROLLRATE_K": 3.43,
     "MC_PITCHRATE_K": 3.17,
+    "MC_ROLLRATE_I": 0.667,
+    "MC_PITCHRATE_I": 0.667,
 }
 
 
@@ -141,12 +143,21 @@ def test_rates_refuses_px4s_default_roll_and_pitch_gains_on_our_airframe() -> No
     fails = evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_K": 1.0, "MC_PITCHRATE_K": 1.0})
     assert [f.fix for f in fails] == [(("MC_ROLLRATE_K", 3.43),), (("MC_PITCHRATE_K", 3.17),)]
     assert "closes at 11.7 rad/s" in fails[0].line
-    assert evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_K": 4.0}) == []
+    assert evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_K": 3.6}) == []
     soft_p = evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_P": 0.1})
     assert [f.fix for f in soft_p] == [(("MC_ROLLRATE_K", 5.0),)]  # 5.15 needed: PX4's K ≤ 5
-    assert (
-        evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_P": 0.3, "MC_ROLLRATE_K": 1.72}) == []
-    )
+    stiff_p = {**RATES_OK, "MC_ROLLRATE_P": 0.3, "MC_ROLLRATE_K": 1.72, "MC_ROLLRATE_I": 1.334}
+    assert evaluate(SetpointProfile.RATES, V115, stiff_p) == []
+
+
+def test_rates_refuses_an_integrator_left_at_px4s_corner_under_a_stiffer_loop() -> None:
+    """K scales P and I alike: with K 3.43 the integrator's corner I/P stays at PX4's 1.33 rad/s
+    while the loop is 40 rad/s; the fix keeps PX4's default proportion (≈ 1/9 of the loop)."""
+    fails = evaluate(SetpointProfile.RATES, V115, {**RATES_OK, "MC_ROLLRATE_I": 0.2, "MC_PITCHRATE_I": 0.2})
+    assert [f.fix for f in fails] == [(("MC_ROLLRATE_I", 0.667),), (("MC_PITCHRATE_I", 0.667),)]
+    assert "corner I/P = 1.33 rad/s" in fails[0].line
+    stiff_p = {**RATES_OK, "MC_ROLLRATE_P": 0.3, "MC_ROLLRATE_K": 1.72}  # the corner is I/P: 0.667/0.3
+    assert [f.fix for f in evaluate(SetpointProfile.RATES, V115, stiff_p)] == [(("MC_ROLLRATE_I", 1.333),)]
 
 
 @pytest.mark.skipif(not list_builds(), reason=f"no PX4 SITL build ({ENV_VAR} unset or empty)")

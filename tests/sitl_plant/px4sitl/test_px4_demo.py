@@ -102,10 +102,16 @@ def test_px4_demo_keeps_the_yaw_rate_limit(case: str, request: pytest.FixtureReq
 
 
 def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(rates_1_15: dict[str, Any]) -> None:
-    """The rates profile's pre-flight apply sets PX4's roll/pitch K for our inertia and turns
-    PX4's yaw-rate loop off the rotors; the check passes after it."""
+    """The rates profile's pre-flight apply sets PX4's roll/pitch K and I for our inertia and
+    turns PX4's yaw-rate loop off the rotors; the check passes after it."""
     applied = " ".join(rates_1_15["preflight_apply"])
-    for item in ("set MC_ROLLRATE_K 3.43", "set MC_PITCHRATE_K 3.17", "set MC_YAWRATE_K 0.0"):
+    for item in (
+        "set MC_ROLLRATE_K 3.43",
+        "set MC_PITCHRATE_K 3.17",
+        "set MC_ROLLRATE_I 0.667",
+        "set MC_PITCHRATE_I 0.667",
+        "set MC_YAWRATE_K 0.0",
+    ):
         assert item in applied
     assert rates_1_15["preflight_after"] == []
 
