@@ -22,7 +22,17 @@ rates (any version)
     MC_YAWRATE_K = 0 and MC_YAWRATE_FF = 0: the paddle wheels yaw the robot and the rotors'
     yaw torque is held at zero (``companion.control.allocation``), so PX4's yaw-rate loop must
     not drive the rotors' yaw (its gains are K·P, K·I, K·D and FF,
-    ``MulticopterRateControl::parameters_updated``).
+    ``MulticopterRateControl::parameters_updated``). And the roll and pitch loops stiff enough
+    for this airframe: PX4's default gains (P 0.15 normalised torque per rad/s) suit a light
+    quadrotor; on ours (J ≈ 0.09 kg·m² with the water's added inertia, one unit of PX4's
+    normalised roll/pitch torque ≈ 7.1 N·m) they close the rate loop at ≈ 12 rad/s, too slow for
+    the companion's attitude laws, whose rate commands then lag (the circle converges seconds
+    late). The check needs K·P·τ_unit / J ≥ ``rate_loop_bandwidth_rad_s`` (40 rad/s) per axis,
+    and fixes MC_ROLLRATE_K / MC_PITCHRATE_K (K scales P, I and D alike); and the integrator's
+    corner I/P at least 1/``rate_loop_integral_ratio`` (1/9) of that bandwidth, PX4's own
+    defaults' proportion on this airframe, fixing MC_ROLLRATE_I / MC_PITCHRATE_I (the
+    integrator holds the hull's restoring moment, which the companion's torque laws compensate
+    from their model and PX4 cannot).
 
 Every profile: COM_DISARM_PRFLT < 0 and COM_DISARM_LAND ≤ 0. On water PX4's land detector
 (``MulticopterLandDetector.cpp``, ``Commander::handleAutoDisarm``) either never sees a takeoff
@@ -37,10 +47,11 @@ every fixable item (PARAM_SET, read back) on a disarmed vehicle only.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -48,6 +59,7 @@ from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig, planned
 from mavlink_bridge.budget import frame_bytes
 from mavlink_bridge.params import ParamClient, ParamError, ParamValue
 from mavlink_bridge.profiles import SetpointProfile
+from vehicle.model import RobotParams
 
 ACTUATOR_SET_FUNCTIONS = (301, 302, 303, 304)
 CBRK_RATE_CTRL_KEY = 140253
@@ -91,6 +103,34 @@ class PreflightSettings:
     mavlink_instance: int = 1  # MAV_1_* = TELEM2 on a Pixhawk
     control_rate_hz: float = 250.0
     local_position_rate_hz: float = 50.0
+    model: RobotParams = field(default_factory=RobotParams)
+    rate_loop_bandwidth_rad_s: float = 40.0
+    """rates: the least K·P·τ_unit / J of PX4's roll and pitch rate loops, rad/s: five times the
+    bandwidth of the attitude references the companion's laws track (control.ref_filter_rad_s,
+    8 rad/s), the usual separation of an inner loop from the loop around it."""
+    rate_loop_integral_ratio: float = 9.0
+    """rates: the integrator's corner I/P of PX4's roll and pitch loops must be at least
+    ``rate_loop_bandwidth_rad_s`` / this: PX4's default gains have ≈ 9 on this airframe
+    (11.7 rad/s over 1.33 rad/s); K scales P and I alike, so a stiffer loop keeps the corner
+    at 1.33 rad/s unless I follows."""
+
+
+def torque_per_unit_nm(model: RobotParams) -> float:
+    """N·m of roll (or pitch) torque per unit of PX4's normalised torque on our quad X.
+
+    PX4's allocation (``ControlAllocationPseudoInverse::normalizeControlAllocationMatrix``)
+    scales the roll and pitch columns of the pseudo-inverse so that one unit moves each rotor by
+    ±√2/2 of its thrust range; with rotors at (±a, ±a) m of thrust C_T·ω_max² that is
+    4 · (√2/2) · C_T·ω_max² · a = 2√2 · C_T·ω_max² · a (THR_MDL_FAC 1 makes thrust linear in the
+    allocation's output)."""
+    return 2.0 * math.sqrt(2.0) * model.thrust_coeff_n_s2 * model.rotor_speed_max_rad_s**2 * model.arm_m
+
+
+def rate_loop_k(model: RobotParams, axis: str, p_gain: float, bandwidth_rad_s: float) -> float:
+    """MC_{axis}RATE_K that makes PX4's rate loop K·P·τ_unit / J = ``bandwidth_rad_s`` on ``model``
+    (``axis`` ROLL or PITCH; J with the water's added inertia)."""
+    inertia = model.m11 if axis == "ROLL" else model.m22
+    return inertia * bandwidth_rad_s / (p_gain * torque_per_unit_nm(model))
 
 
 @dataclass(frozen=True, slots=True)
@@ -268,16 +308,63 @@ def evaluate(
         preflight_disarm()
         return out
 
+    def in_range(name: str, value: float) -> bool:
+        lo, hi, _ = RATE_LOOP_RANGES[name]
+        return lo <= value and (hi is None or value <= hi)
+
     for name, (lo, hi, default) in RATE_LOOP_RANGES.items():
         if missing(name):
             continue
         value = float(params[name] or 0.0)
-        if value < lo or (hi is not None and value > hi):
+        if not in_range(name, value):
             span = f"[{lo:g}, {hi:g}]" if hi is not None else f"≥ {lo:g}"
             out.append(
                 Failure(
                     f"{name} = {value:g}: outside PX4's range {span}; set {name} {default:g} (PX4's default)",
                     ((name, default),),
+                )
+            )
+    rate_k_max = RATE_LOOP_RANGES["MC_ROLLRATE_K"][1] or math.inf
+    for axis in ("ROLL", "PITCH"):
+        p_name, k_name = f"MC_{axis}RATE_P", f"MC_{axis}RATE_K"
+        p_gain, k_gain = params.get(p_name), params.get(k_name)
+        if (
+            p_gain is None
+            or k_gain is None
+            or not all(in_range(n, float(v)) for n, v in ((p_name, p_gain), (k_name, k_gain)))
+        ):
+            continue  # missing or outside PX4's range: that failure first
+        inertia = settings.model.m11 if axis == "ROLL" else settings.model.m22
+        bw = float(k_gain) * float(p_gain) * torque_per_unit_nm(settings.model) / inertia
+        need = settings.rate_loop_bandwidth_rad_s
+        if bw < need * 0.99:
+            k_need = round(rate_loop_k(settings.model, axis, float(p_gain), need), 2)
+            k_fix = min(k_need, rate_k_max)
+            more = f" (PX4's maximum; {k_need:g} needed: raise {p_name} too)" if k_need > k_fix else ""
+            out.append(
+                Failure(
+                    f"{k_name} = {float(k_gain):g} (with {p_name} {float(p_gain):g}): PX4's "
+                    f"{axis.lower()}-rate loop on this airframe (J {inertia:.3f} kg·m², "
+                    f"{torque_per_unit_nm(settings.model):.2f} N·m per unit torque) closes at "
+                    f"{bw:.1f} rad/s, the companion's attitude laws need ≥ {need:g} rad/s; "
+                    f"set {k_name} {k_fix:g}{more}",
+                    ((k_name, k_fix),),
+                )
+            )
+        i_name, i_gain = f"MC_{axis}RATE_I", params.get(f"MC_{axis}RATE_I")
+        if i_gain is None:
+            continue
+        corner = float(i_gain) / float(p_gain)
+        corner_need = need / settings.rate_loop_integral_ratio
+        if corner < corner_need * 0.99:
+            i_fix = round(float(p_gain) * corner_need, 3)
+            out.append(
+                Failure(
+                    f"{i_name} = {float(i_gain):g} (with {p_name} {float(p_gain):g}): the integrator's "
+                    f"corner I/P = {corner:.2f} rad/s is below 1/{settings.rate_loop_integral_ratio:g} "
+                    f"of the loop's {need:g} rad/s (PX4's defaults' proportion); it holds "
+                    f"the hull's restoring moment too slowly; set {i_name} {i_fix:g}",
+                    ((i_name, i_fix),),
                 )
             )
     for name in ROTOR_YAW_ZERO:
