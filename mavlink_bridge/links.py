@@ -112,6 +112,10 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+UDP_RECEIVE_BUFFER_BYTES = 4 * 1024 * 1024
+"""Receive buffer a UDP link asks for, bytes: several seconds of every stream at 250 Hz."""
+
+
 class UdpTransport:
     """UDP socket bound to ``bind``; sends to ``remote``, then to the partner once one is heard.
 
@@ -133,6 +137,10 @@ class UdpTransport:
     ) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # The kernel's default receive buffer (212,992 bytes on Linux) holds about half a
+        # second of an autopilot's streams; a process kept from its core that long loses
+        # datagrams. Ask for UDP_RECEIVE_BUFFER_BYTES (the kernel caps it at rmem_max).
+        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
         self._sock.bind(bind)
         self._sock.setblocking(False)
         self.remote: tuple[str, int] | None = remote

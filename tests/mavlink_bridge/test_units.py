@@ -4,6 +4,7 @@ import math
 import os
 import socket
 import struct
+from pathlib import Path
 
 import pytest
 from hypothesis import given, settings
@@ -202,3 +203,22 @@ def test_decode_actuator_values_takes_the_first_four_and_refuses_fewer():
     assert decode_actuator_values([-1.0, 0.0, 1.0, 0.5, 0.9, 0.9]) == (0.0, 0.5, 1.0, 0.75)
     with pytest.raises(ValueError, match="4 actuator values"):
         decode_actuator_values([0.0, 0.0, 0.0])
+
+
+def test_udp_link_keeps_two_seconds_of_streams_for_a_reader_kept_from_its_core():
+    """2 s of ATTITUDE at 250 Hz plus LOCAL_POSITION_NED at 50 Hz, sent while nobody reads, are
+    all there when the reader comes back (the kernel's default buffer keeps about half of it)."""
+    if int(Path("/proc/sys/net/core/rmem_max").read_text()) < 2 * 1024 * 1024:
+        pytest.skip("net.core.rmem_max below 2 MiB caps the receive buffer on this machine")
+    rx, tx, addr = _udp_pair()
+    ap = M.MAVLink(None, 1, 1)
+    sent = 0
+    for k in range(500):
+        tx.sendto(ap.attitude_encode(4 * k, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).pack(ap), addr)
+        sent += 1
+        if k % 5 == 0:
+            tx.sendto(ap.local_position_ned_encode(4 * k, 1, 2, 3, 0, 0, 0).pack(ap), addr)
+            sent += 1
+    assert len(rx.read_datagrams()) == sent
+    rx.close()
+    tx.close()
