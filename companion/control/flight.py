@@ -23,6 +23,7 @@ from companion.control.position import (
     PositionReference,
     ReferenceFilter,
 )
+from companion.control.prediction import RatePredictorParams, YawRatePredictor
 from companion.control.registry import CIRCLE_IDS, make_attitude_law, make_yaw_law
 from vehicle.model import RobotParams, nominal_drift
 
@@ -110,6 +111,10 @@ class FlightConfig:
     ref_filter_rad_s: bandwidth of the roll/pitch reference filter, rad/s.
     reading: barrier reading of the roll/pitch laws. baseline_aids: see ``registry``.
     position_params: gains of the position loop.
+    yaw_rate_horizon_s: age of the measured yaw rate at the instant the cycle's command acts, s:
+    the yaw rate the laws see is predicted over it from the commanded yaw torque through the
+    nominal wheel lag (``prediction.YawRatePredictor``). 0 (the default here: the offline
+    simulator has no delay) gives the laws the measured rate, as the paper states them.
     """
 
     roll_law: str = "ntsmbc_rbf"
@@ -125,6 +130,7 @@ class FlightConfig:
     reading: BarrierReading = FULL_PLANT_READING
     baseline_aids: bool = True
     position_params: PositionLoopParams = field(default_factory=PositionLoopParams)
+    yaw_rate_horizon_s: float = 0.0
 
     @classmethod
     def for_circle(cls, controller_id: str, **kw: Any) -> FlightConfig:
@@ -145,6 +151,7 @@ class FlightController:
     yaw_law: ChannelLaw = field(init=False)
     _roll_filter: ReferenceFilter = field(init=False)
     _pitch_filter: ReferenceFilter = field(init=False)
+    rate_predictor: YawRatePredictor = field(init=False)
 
     def __post_init__(self) -> None:
         c, m = self.config, self.model
@@ -159,6 +166,9 @@ class FlightController:
         self.yaw_law = make_yaw_law(c.yaw_law, m.m33, tl[2], gains=g.get("yaw"), baseline_aids=aids)
         self._roll_filter = ReferenceFilter(c.ref_filter_rad_s)
         self._pitch_filter = ReferenceFilter(c.ref_filter_rad_s)
+        self.rate_predictor = YawRatePredictor(
+            RatePredictorParams(c.yaw_rate_horizon_s, m.wheel_time_constant_s, m.m33)
+        )
 
     def reset(self) -> None:
         self.__post_init__()
@@ -166,8 +176,10 @@ class FlightController:
     def step(
         self, s: VehicleState, target: PositionReference | AttitudeReference, dt_s: float
     ) -> FlightOutput:
-        """One control cycle of ``dt_s`` seconds."""
+        """One control cycle of ``dt_s`` seconds (the time since the previous measurement)."""
         m = self.model
+        if self.config.yaw_rate_horizon_s > 0.0:
+            s = s._replace(r_rad_s=self.rate_predictor.predict(s.r_rad_s, dt_s))
         thrust = m.water_thrust_n(s.roll_rad, s.pitch_rad)
         if isinstance(target, PositionReference):
             sp = self.position.step(target, s.x_m, s.y_m, s.vx_m_s, s.vy_m_s, s.yaw_rad, thrust, dt_s)
@@ -186,4 +198,7 @@ class FlightController:
         yaw = self.yaw_law.step(ChannelState(s.yaw_rad, d_yaw, f_yaw), yaw_ref, dt_s)
         wrench = Wrench(thrust, roll.torque_nm, pitch.torque_nm, yaw.torque_nm)
         alloc = allocate(wrench, m, self.config.wheel_common_rad_s)
+        if self.config.yaw_rate_horizon_s > 0.0:
+            wl, wr = alloc.speeds.wheels_rad_s
+            self.rate_predictor.commanded(m.paddle_coeff / m.wheel_track_m * (wl - wr))
         return FlightOutput(roll, pitch, yaw, roll_ref, pitch_ref, yaw_ref, wrench, alloc)

@@ -28,6 +28,7 @@ import tomli_w
 from can_paddles.bus import BusConfig
 from companion.control.barrier import ErrorBounds
 from companion.control.flight import FlightConfig, FlightController
+from companion.control.prediction import butterworth2_group_delay_s
 from companion.control.registry import ATTITUDE_IDS, YAW_IDS, make_attitude_law, make_yaw_law
 from mavlink_bridge.links import LinkStringError, parse_link
 from mavlink_bridge.profiles import SetpointProfile
@@ -160,6 +161,29 @@ class ControlSettings:
         "what the staleness timeouts run on: wall (real time) or autopilot (the time_boot_ms the "
         "autopilot's messages carry; lockstep SITL, where the plant is the clock)",
         choices=("wall", "autopilot"),
+    )
+    yaw_rate_prediction: str = setting(
+        "model",
+        "yaw rate the laws see: model (predicted over the loop's delay, gyro_cutoff_hz's group "
+        "delay + loop_delay_s, from the commanded yaw torque through the wheels' lag; "
+        "docs/paper.md §8) or measured (the autopilot's rate as it arrives, the paper's law)",
+        choices=("model", "measured"),
+    )
+    gyro_cutoff_hz: float = setting(
+        40.0,
+        "the autopilot's gyro low-pass cut-off (PX4 IMU_GYRO_CUTOFF; 0 = unfiltered): its group "
+        "delay sqrt(2)/(2 pi f) is part of the yaw-rate prediction horizon",
+        "Hz",
+        0.0,
+        1000.0,
+    )
+    loop_delay_s: float = setting(
+        0.008,
+        "the rest of the delay from the autopilot's rate sample to the wheels acting (ATTITUDE "
+        "transport, the cycle, the CAN path): part of the yaw-rate prediction horizon",
+        "s",
+        0.0,
+        0.05,
     )
     gains: GainSettings = field(default_factory=GainSettings, metadata={"doc": "per-law gain overrides"})
 
@@ -530,7 +554,17 @@ def flight_config(s: Settings) -> FlightConfig:
         torque_limit_nm=s.control.torque_limit_nm,
         ref_filter_rad_s=s.control.ref_filter_rad_s,
         gains=gains,
+        yaw_rate_horizon_s=yaw_rate_horizon_s(s),
     )
+
+
+def yaw_rate_horizon_s(s: Settings) -> float:
+    """The yaw-rate prediction horizon, s: the gyro low-pass's group delay + control.loop_delay_s
+    (0 with control.yaw_rate_prediction = measured)."""
+    c = s.control
+    if c.yaw_rate_prediction != "model":
+        return 0.0
+    return butterworth2_group_delay_s(c.gyro_cutoff_hz) + c.loop_delay_s
 
 
 def flight_controller(s: Settings) -> FlightController:

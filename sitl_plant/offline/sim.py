@@ -3,14 +3,17 @@ zero-order hold between (defaults 1 kHz and 250 Hz). Deterministic for a given s
 
 ``run_channel`` runs one single-axis law on the SISO model; ``run_flight`` runs the whole
 ``FlightController`` on the 6-DOF plant (optionally with seeded ``SensorNoise`` on the
-attitude and rates the controller measures; off by default). Both return a ``Trace``: numpy
-arrays sampled at the controller rate; the recorded states are always the plant's true ones.
+attitude and rates the controller measures; off by default) and an injected ``Latency``
+(a pure delay of the measurement, PX4's gyro low-pass on the measured rates, pure delays of the
+wheel and rotor commands; off by default). Both return a ``Trace``: numpy arrays sampled at the
+controller rate; the recorded states are always the plant's true ones.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -68,6 +71,112 @@ class SensorNoise:
     attitude_rad: float = 0.0
     rate_rad_s: float = 0.0
     seed: int = 0
+
+
+@dataclass(frozen=True, slots=True)
+class Latency:
+    """Delays injected between the plant and the controller, as on a real link (all 0: none).
+
+    ``measurement_delay_s``: pure delay of everything the controller measures (the age of a
+    sample at the control instant: the autopilot's transport and the companion's pick-up), s.
+    ``rate_lowpass_hz``: second-order Butterworth low-pass on the measured body rates p, q, r,
+    run at the physics rate as PX4's ``math::LowPassFilter2p`` (IMU_GYRO_CUTOFF, 40 Hz by
+    default in PX4: group delay ≈ 5.6 ms), Hz; 0 = none.
+    ``wheel_delay_s`` / ``rotor_delay_s``: pure delay from a command to the drives / rotors, s.
+    Delays are rounded to whole physics steps.
+    """
+
+    measurement_delay_s: float = 0.0
+    rate_lowpass_hz: float = 0.0
+    wheel_delay_s: float = 0.0
+    rotor_delay_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("measurement_delay_s", "rate_lowpass_hz", "wheel_delay_s", "rotor_delay_s"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+
+    def steps(self, seconds: float, physics_hz: float) -> int:
+        """A delay in whole physics steps."""
+        return round(seconds * physics_hz)
+
+
+class LowPass2p:
+    """PX4's second-order Butterworth low-pass (``math::LowPassFilter2p``, bilinear transform).
+
+    ``sample_hz`` the rate ``apply`` is called at, ``cutoff_hz`` the −3 dB frequency. Starts at
+    its first sample (PX4's ``reset``)."""
+
+    def __init__(self, sample_hz: float, cutoff_hz: float) -> None:
+        if not 0.0 < cutoff_hz < 0.5 * sample_hz:
+            raise ValueError(f"cutoff {cutoff_hz} Hz must be in (0, {0.5 * sample_hz}) Hz")
+        ohm = math.tan(math.pi * cutoff_hz / sample_hz)
+        c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
+        self.b0 = ohm * ohm / c
+        self.b1 = 2.0 * self.b0
+        self.b2 = self.b0
+        self.a1 = 2.0 * (ohm * ohm - 1.0) / c
+        self.a2 = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
+        self._d1: float | None = None
+        self._d2 = 0.0
+
+    def apply(self, x: float) -> float:
+        if self._d1 is None:
+            self._d1 = self._d2 = x / (self.b0 + self.b1 + self.b2)
+        d0 = x - self._d1 * self.a1 - self._d2 * self.a2
+        y = d0 * self.b0 + self._d1 * self.b1 + self._d2 * self.b2
+        self._d2, self._d1 = self._d1, d0
+        return y
+
+
+class _Delayed:
+    """What a delayed controller sees: the plant's measured state ``n`` physics steps old (rates
+    low-passed), and its commands applied ``n`` physics steps after they were issued."""
+
+    def __init__(self, latency: Latency, rates: Rates) -> None:
+        hz = rates.physics_hz
+        self.meas_steps = latency.steps(latency.measurement_delay_s, hz)
+        self.wheel_steps = latency.steps(latency.wheel_delay_s, hz)
+        self.rotor_steps = latency.steps(latency.rotor_delay_s, hz)
+        f = latency.rate_lowpass_hz
+        self.filters = [LowPass2p(hz, f) for _ in range(3)] if f > 0.0 else None
+        self.history: deque[VehicleState] = deque(maxlen=self.meas_steps + 1)
+        self.rotor_queue: deque[tuple[int, tuple[float, ...]]] = deque()
+        self.wheel_queue: deque[tuple[int, tuple[float, ...]]] = deque()
+        self.rotors: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        self.wheels: tuple[float, ...] = (0.0, 0.0)
+
+    def sense(self, s: list[float]) -> None:
+        """Record the plant state of this physics step (call once per step, before stepping)."""
+        vs = vehicle_state(s)
+        if self.filters is not None:
+            fp, fq, fr = self.filters
+            vs = vs._replace(
+                p_rad_s=fp.apply(vs.p_rad_s), q_rad_s=fq.apply(vs.q_rad_s), r_rad_s=fr.apply(vs.r_rad_s)
+            )
+        self.history.append(vs)
+
+    def measured(self) -> VehicleState:
+        """The state the controller sees now: the oldest of the kept steps."""
+        return self.history[0]
+
+    def command(self, step: int, rotors: tuple[float, ...], wheels: tuple[float, ...]) -> None:
+        """A command issued at physics step ``step``."""
+        self.rotor_queue.append((step + self.rotor_steps, rotors))
+        self.wheel_queue.append((step + self.wheel_steps, wheels))
+
+    def apply(self, step: int, plant: WaterSurfacePlant) -> None:
+        """Set the plant's commands due at physics step ``step``."""
+        changed = False
+        while self.rotor_queue and self.rotor_queue[0][0] <= step:
+            self.rotors = self.rotor_queue.popleft()[1]
+            changed = True
+        while self.wheel_queue and self.wheel_queue[0][0] <= step:
+            self.wheels = self.wheel_queue.popleft()[1]
+            changed = True
+        if changed:
+            plant.set_commands(self.rotors, self.wheels)
 
 
 @dataclass
@@ -180,14 +289,17 @@ def run_flight(
     seed: int = 0,
     sensor_noise: SensorNoise | None = None,
     timing: dict[str, float] | None = None,
+    latency: Latency | None = None,
 ) -> Trace:
     """Full closed loop: ``FlightController`` on the 6-DOF ``WaterSurfacePlant``.
 
     ``sensor_noise`` (default None: exact measurements, as before) perturbs only what the
-    controller sees. The trace is written into one preallocated array (a row per controller
-    step). ``timing`` (a dict, optional) receives the wall seconds spent in ``controller``
-    (measurement and ``FlightController.step``), ``plant`` (commands, disturbance, RK4) and
-    ``recording``."""
+    controller sees. ``latency`` (default None: none) delays what the controller sees and what
+    it commands (``Latency``); before the first sample is old enough the controller sees the
+    initial state, and the actuators hold the plant's initial (zero) commands. The trace is
+    written into one preallocated array (a row per controller step). ``timing`` (a dict,
+    optional) receives the wall seconds spent in ``controller`` (measurement and
+    ``FlightController.step``), ``plant`` (commands, disturbance, RK4) and ``recording``."""
     params = plant_params or RobotParams()
     plant = WaterSurfacePlant(params, list(x0) if x0 is not None else initial_state(params=params))
     dist = Disturbance(disturbance, seed)
@@ -201,12 +313,16 @@ def run_flight(
     clock = time.perf_counter
     t_ctrl = t_plant = t_rec = 0.0
     timed = timing is not None
+    delayed = _Delayed(latency, rates) if latency is not None else None
+    if delayed is not None:
+        delayed.sense(plant.state)
     for k in range(steps):
         if timed:
             c0 = clock()
         t = k * dt
         s = plant.state
         vs = vehicle_state(s)
+        seen = vs if delayed is None else delayed.measured()
         tgt = target(t)
         if rng is not None and sensor_noise is not None:
             na = (
@@ -214,26 +330,33 @@ def run_flight(
             )
             nr = rng.normal(0.0, sensor_noise.rate_rad_s, 3) if sensor_noise.rate_rad_s > 0 else (0.0,) * 3
             measured = VehicleState(
-                vs.roll_rad + na[0],
-                vs.pitch_rad + na[1],
-                vs.yaw_rad + na[2],
-                vs.p_rad_s + nr[0],
-                vs.q_rad_s + nr[1],
-                vs.r_rad_s + nr[2],
-                vs.x_m,
-                vs.y_m,
-                vs.vx_m_s,
-                vs.vy_m_s,
+                seen.roll_rad + na[0],
+                seen.pitch_rad + na[1],
+                seen.yaw_rad + na[2],
+                seen.p_rad_s + nr[0],
+                seen.q_rad_s + nr[1],
+                seen.r_rad_s + nr[2],
+                seen.x_m,
+                seen.y_m,
+                seen.vx_m_s,
+                seen.vy_m_s,
             )
             out = controller.step(measured, tgt, dt)
         else:
-            out = controller.step(vs, tgt, dt)
+            out = controller.step(seen, tgt, dt)
         if timed:
             c1 = clock()
         sp = out.allocation.speeds
-        plant.set_commands(sp.rotors_rad_s, sp.wheels_rad_s)
-        for i in range(n):
-            plant.step(h, dist.sample(t + i * h))
+        if delayed is None:
+            plant.set_commands(sp.rotors_rad_s, sp.wheels_rad_s)
+            for i in range(n):
+                plant.step(h, dist.sample(t + i * h))
+        else:
+            delayed.command(k * n, sp.rotors_rad_s, sp.wheels_rad_s)
+            for i in range(n):
+                delayed.apply(k * n + i, plant)
+                plant.step(h, dist.sample(t + i * h))
+                delayed.sense(plant.state)
         if timed:
             c2 = clock()
         rotors, wheels = sp.rotors_rad_s, sp.wheels_rad_s
