@@ -335,3 +335,19 @@ def test_preflight_subcommand_and_prearm_seam_use_the_preflight_module(monkeypat
     monkeypatch.setitem(sys.modules, cli.PREFLIGHT_MODULE, fake)
     assert main(["preflight", "--apply"]) == 0 and calls == [["--apply"]]
     assert cli.default_prearm_check() is fake.prearm_check
+
+
+def test_yaw_rate_prediction_horizon_from_the_gyro_cutoff_and_the_loop_delay() -> None:
+    from companion.process.settings import flight_config, yaw_rate_horizon_s
+
+    default = load_settings()
+    assert default.control.yaw_rate_prediction == "model"
+    # PX4's default IMU_GYRO_CUTOFF 40 Hz: √2/(2π·40) = 5.63 ms, plus loop_delay_s 8 ms
+    assert yaw_rate_horizon_s(default) == pytest.approx(0.013627, abs=1e-6)
+    assert flight_config(default).yaw_rate_horizon_s == yaw_rate_horizon_s(default)
+    unfiltered = load_settings(overrides=["control.gyro_cutoff_hz=0", "control.loop_delay_s=0.003"])
+    assert yaw_rate_horizon_s(unfiltered) == pytest.approx(0.003)
+    paper = load_settings(overrides=["control.yaw_rate_prediction=measured"])
+    assert flight_config(paper).yaw_rate_horizon_s == 0.0
+    with pytest.raises(SettingsError):
+        load_settings(overrides=["control.yaw_rate_prediction=quaternion"])
