@@ -42,6 +42,12 @@ PARAMS = (
     "CA_ROTOR0_KM",
 )
 SETTLE_S = 60.0
+RCL_EXCEPT_OFFBOARD = 1 << 2  # COM_RCL_EXCEPT bit 2: no RC-loss failsafe in OFFBOARD
+
+
+def _int_bits(value: int) -> float:
+    """An INT32 parameter as PARAM_SET carries it (bytewise in the float)."""
+    return float(struct.unpack("<f", struct.pack("<i", value))[0])
 
 
 def _mode_of(hb: Any) -> tuple[int, int, bool]:
@@ -84,9 +90,9 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
         t.companion_heartbeat()
         first = t.heartbeat()
     assert first is not None, f"{t.kind}: no heartbeat within 60 s of boot"
-    t0 = t.now()
+    n0 = len(t.received)
     t.advance(4.0, lambda _t: t.companion_heartbeat(), period_s=1.0)
-    hbs = t.since(t0, "HEARTBEAT")
+    hbs = t.on_clock("HEARTBEAT", n0)  # on the autopilot's clock: a late reader does not shift it
     out["boot_mode"] = (first.custom_mode, first.base_mode)
     gaps = [b[0] - a[0] for a, b in itertools.pairwise(hbs)]
     out["heartbeat_1hz"] = bool(gaps) and 0.7 <= statistics.median(gaps) <= 1.3 and min(gaps) > 0.5
@@ -134,10 +140,10 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     header = ftp.parse_header(reply.payload) if reply is not None else None
     out["ftp_reply"] = None if header is None else (header[2], header[4])
     # --- settle --------------------------------------------------------------------------------------
-    # PX4 SITL allows arming ≈ 25 s after boot; only 1.15 shows it (UNINIT -> STANDBY)
+    # PX4 SITL allows arming ≈ 25 s after boot on its clock; only 1.15 shows it (UNINIT -> STANDBY)
     while t.now() - t_boot < SETTLE_S:
         hb = t.heartbeat()
-        if hb is not None and hb.system_status == M.MAV_STATE_STANDBY and t.now() - t_boot >= 28.0:
+        if hb is not None and hb.system_status == M.MAV_STATE_STANDBY and t.clock() >= 28.0:
             break
     t.advance(3.0)  # PX4 reports STANDBY a little before every arming check passes
     out["companion_lost_text"] = any("mission computer" in s.lower() for s in t.texts(0.0))
@@ -149,6 +155,15 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
         out["arm_offboard_no_signal"] = _arm(t)
         out["arm_no_signal_text"] = any("offboard" in s.lower() for s in t.texts(ts))
     out["hold_disarmed"] = _set_mode(t, *HOLD)
+    if version[:2] < (1, 14):
+        # 1.13 state_machine_helper.cpp: in OFFBOARD with RC lost (here: never connected) and no
+        # Offboard bit in COM_RCL_EXCEPT, the RC-loss failsafe (NAV_RCL_ACT, default Return)
+        t.advance(0.3, lambda _t: t.rates_setpoint(0.0))
+        _set_mode(t, OFFBOARD_MAIN)
+        out["offboard_without_rc"] = _mode_after(t, 1.5, stream=True)
+        _set_mode(t, *HOLD)
+        t.set_param("COM_RCL_EXCEPT", _int_bits(RCL_EXCEPT_OFFBOARD), M.MAV_PARAM_TYPE_INT32)
+        t.advance(0.5)
     # --- OFFBOARD entry, loss, automatic return, per loss action -----------------------------------
     actions = (
         (("COM_OBL_ACT", 0), ("COM_OBL_ACT", 1))
@@ -157,7 +172,7 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     )
     loss = {}
     for name, value in actions:
-        t.set_param(name, struct.unpack("<f", struct.pack("<i", value))[0], M.MAV_PARAM_TYPE_INT32)
+        t.set_param(name, _int_bits(value), M.MAV_PARAM_TYPE_INT32)
         t.advance(0.3, lambda _t: t.rates_setpoint(0.0))
         entry = _set_mode(t, OFFBOARD_MAIN)
         t.advance(0.1, lambda _t: t.rates_setpoint(0.0))

@@ -1,20 +1,24 @@
 """Targets for the side-by-side suite: real PX4 SITL and the stand-in emulating the same version.
 
 A target is a MAVLink client on the autopilot's onboard link (the companion's side: sysid 1,
-compid 191) with a clock: :meth:`Target.advance` runs for a duration, calling ``each`` at a
-fixed period, and records every message received with the target's time. For the stand-in
-the time is simulated (the stand-in is stepped in the same thread: exact and fast); for PX4
-it is the wall clock.
+compid 191) with two clocks: :meth:`Target.now` for timeouts, and :meth:`Target.clock`, the
+autopilot's own. :meth:`Target.advance` runs for a duration on the autopilot's clock, calling
+``each`` at a fixed period, and records every message received with both times. For the
+stand-in both are its simulated time (it is stepped in the same thread: exact and fast); for
+PX4, ``now`` is the wall clock and ``clock`` PX4's boot time as its messages carry it, so that
+durations and rates a scenario measures do not depend on how late a loaded machine lets the
+reader run.
 
 PX4 v1.13.3 finishes booting only once a simulator is connected: :class:`RestFeeder` is a
 minimal one (``simulator_mavlink`` protocol: PX4 connects to TCP 4560 + instance; HIL_SENSOR
-at 250 Hz and HIL_GPS at 10 Hz of a vehicle at rest at the stand-in's home).
+at 250 Hz and HIL_GPS at 10 Hz of a vehicle at rest at the stand-in's home, with sensor noise).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import random
 import socket
 import tempfile
 import threading
@@ -26,11 +30,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_plant.px4 import Px4StandIn, Px4StandInConfig, UdpEndpointConfig, VehicleTelemetry
 from sitl_plant.px4sitl.runner import Px4Ports, Px4Sitl, find_build
+from sitl_plant.px4sitl.simulator import GeoOrigin, SensorNoise, isa_pressure_hpa, isa_temperature_c
 from sitl_plant.sitl.procs import free_udp_port
 
 M = mavlink
 COMPANION = (1, 191)
-HOME = (47.397742, 8.545594, 488.0)
+STANDARD_GRAVITY_M_S2 = 9.80665
+#: Messages whose ``time_usec`` is PX4's boot time (others carry ``time_boot_ms``).
+_BOOT_USEC = frozenset({"HIGHRES_IMU", "ODOMETRY"})
 
 
 class Target:
@@ -45,10 +52,22 @@ class Target:
         self.mav = M.MAVLink(None, *COMPANION)
         self.mav.robust_parsing = True
         self.received: list[tuple[float, M.MAVLink_message]] = []
+        self.stamps: list[float] = []
+        """The autopilot's clock (s) at each of ``received``: see :meth:`clock`."""
 
     # --- clock ----------------------------------------------------------------------------
     def now(self) -> float:
         raise NotImplementedError
+
+    def clock(self) -> float:
+        """The autopilot's own clock, s since its boot (the stand-in's simulated time; PX4's
+        boot time, read from the messages it sends: what PX4's timers and loss detectors run
+        on); NaN while unknown."""
+        raise NotImplementedError
+
+    def _record(self, t: float, msg: M.MAVLink_message) -> None:
+        self.received.append((t, msg))
+        self.stamps.append(self.clock())
 
     def advance(
         self, duration_s: float, each: Callable[[float], None] | None = None, period_s: float = 0.05
@@ -70,10 +89,19 @@ class Target:
                 return
             for msg in self.mav.parse_buffer(data) or []:
                 if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
-                    self.received.append((t, msg))
+                    self._record(t, msg)
 
     def since(self, t0: float, kind: str) -> list[tuple[float, M.MAVLink_message]]:
         return [(t, m) for t, m in self.received if t >= t0 and m.get_type() == kind]
+
+    def on_clock(self, kind: str, start: int = 0) -> list[tuple[float, M.MAVLink_message]]:
+        """(autopilot clock s, message) of each ``kind`` in ``received[start:]`` whose time on
+        the autopilot's clock is known."""
+        return [
+            (c, m)
+            for c, (_, m) in zip(self.stamps[start:], self.received[start:], strict=True)
+            if m.get_type() == kind and not math.isnan(c)
+        ]
 
     def wait_for(
         self,
@@ -152,6 +180,9 @@ class StandInTarget(Target):
     def now(self) -> float:
         return self._k * self.dt_s
 
+    def clock(self) -> float:
+        return self.now()
+
     def advance(
         self, duration_s: float, each: Callable[[float], None] | None = None, period_s: float = 0.05
     ) -> None:
@@ -171,9 +202,22 @@ class StandInTarget(Target):
 
 
 class RestFeeder:
-    """A simulator for PX4 SITL's ``simulator_mavlink``: a vehicle at rest (HIL_SENSOR, HIL_GPS)."""
+    """A simulator for PX4 SITL's ``simulator_mavlink``: a vehicle at rest at ``origin``, level,
+    heading north (HIL_SENSOR at 250 Hz with the field and pressure of the place, HIL_GPS at
+    10 Hz), with seeded white noise on every sensor (``noise``): PX4's sensor voting
+    (``DataValidator``) flags a value that stays equal for 100 samples as stale, and PX4 1.13 fed
+    constant values reports no gyroscope and no accelerometer (SYS_STATUS) and refuses to arm."""
 
-    def __init__(self, port: int) -> None:
+    def __init__(
+        self,
+        port: int,
+        seed: int = 0,
+        noise: SensorNoise | None = None,
+        origin: GeoOrigin | None = None,
+    ) -> None:
+        self.seed = seed
+        self.noise = noise if noise is not None else SensorNoise()
+        self.origin = origin if origin is not None else GeoOrigin()
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.server.bind(("127.0.0.1", port))
@@ -192,6 +236,11 @@ class RestFeeder:
             return
         conn.setblocking(False)
         mav = M.MAVLink(None, 1, 51)
+        rng = random.Random(self.seed)
+        noise, origin = self.noise, self.origin
+        gauss = rng.gauss
+        pressure_hpa = isa_pressure_hpa(origin.alt_m)
+        temperature_c = isa_temperature_c(origin.alt_m)
         t0 = time.monotonic()
         k = 0
         try:
@@ -201,35 +250,34 @@ class RestFeeder:
                 lag = t0 + t_us * 1e-6 - time.monotonic()
                 if lag > 0:
                     time.sleep(lag)
+                # white noise on every field: PX4's sensor voting (DataValidator) flags a value
+                # that stays equal for 100 samples as stale, and 1.13 then reports no gyro/accel
                 msgs = [
                     mav.hil_sensor_encode(
                         t_us,
+                        gauss(0.0, noise.accel),
+                        gauss(0.0, noise.accel),
+                        -STANDARD_GRAVITY_M_S2 + gauss(0.0, noise.accel),
+                        gauss(0.0, noise.gyro),
+                        gauss(0.0, noise.gyro),
+                        gauss(0.0, noise.gyro),
+                        *(m + gauss(0.0, noise.mag) for m in origin.mag_ned_gauss),
+                        pressure_hpa + gauss(0.0, noise.baro_hpa),
                         0.0,
-                        0.0,
-                        -9.81,
-                        0.0,
-                        0.0,
-                        0.0,
-                        0.21,
-                        0.0,
-                        0.42,
-                        1013.25,
-                        0.0,
-                        0.0,
-                        20.0,
+                        origin.alt_m,
+                        temperature_c,
                         0x1FFF,
                         0,
                     )
                 ]
                 if k % 25 == 0:
-                    lat, lon, alt = HOME
                     msgs.append(
                         mav.hil_gps_encode(
                             t_us,
                             3,
-                            int(lat * 1e7),
-                            int(lon * 1e7),
-                            int(alt * 1000),
+                            round(origin.lat_deg * 1e7),
+                            round(origin.lon_deg * 1e7),
+                            round(origin.alt_m * 1000),
                             30,
                             40,
                             0,
@@ -273,19 +321,46 @@ class Px4Target(Target):
         model = "sihsim_quadx" if build.has_sih else "iris"
         self.px4 = Px4Sitl(build, Path(self._tmp.name) / "px4", model=model, instance=instance)
         self.t0 = time.monotonic()
+        self._clock_s: float | None = None
         self.px4.start(ready_timeout_s=120.0)
 
     def now(self) -> float:
         return time.monotonic() - self.t0
 
+    def clock(self) -> float:
+        """PX4's boot time from the latest ``time_boot_ms`` (or HIGHRES_IMU's ``time_usec``)
+        received; NaN until one arrives. PX4 stamps these from its own clock, so a reader that
+        is late (a loaded machine) does not shift them; in lockstep (1.13, fed by
+        :class:`RestFeeder`) it is the simulator's time."""
+        return math.nan if self._clock_s is None else self._clock_s
+
+    def _record(self, t: float, msg: M.MAVLink_message) -> None:
+        kind = msg.get_type()
+        stamp = None
+        if kind in _BOOT_USEC:
+            stamp = msg.time_usec * 1e-6
+        elif hasattr(msg, "time_boot_ms"):
+            stamp = msg.time_boot_ms * 1e-3
+        if stamp is not None and (self._clock_s is None or stamp > self._clock_s):
+            self._clock_s = stamp
+        super()._record(t, msg)
+
     def advance(
         self, duration_s: float, each: Callable[[float], None] | None = None, period_s: float = 0.05
     ) -> None:
-        end = self.now() + duration_s
-        next_each = self.now()
+        """Run for ``duration_s`` of PX4's clock (the wall clock until PX4 sends a timestamp;
+        at most 3 × ``duration_s`` + 1 s of wall time, should PX4's clock stop)."""
+        wall0 = self.now()
+        clock0 = self._clock_s
+        wall_end = wall0 + 3.0 * duration_s + 1.0
+        next_each = wall0
         while True:
             t = self.now()
-            if t >= end:
+            if clock0 is not None and self._clock_s is not None:
+                done = self._clock_s - clock0 >= duration_s
+            else:
+                done = t - wall0 >= duration_s
+            if done or t >= wall_end:
                 break
             if each is not None and t >= next_each:
                 each(t)
@@ -296,7 +371,7 @@ class Px4Target(Target):
                 continue
             for msg in self.mav.parse_buffer(data) or []:
                 if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
-                    self.received.append((t, msg))
+                    self._record(t, msg)
 
     def close(self) -> None:
         try:

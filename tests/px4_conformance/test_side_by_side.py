@@ -10,6 +10,8 @@ with the outcomes read from PX4 written in.
 from __future__ import annotations
 
 import functools
+from collections.abc import Iterable
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import pytest
@@ -34,9 +36,8 @@ def vtuple(version: str) -> tuple[int, int, int]:
     return (a, b, c)
 
 
-@functools.cache
-def _run(kind: str, version: str) -> dict[str, Any] | Exception:
-    """One boot per (kind, version); a failure is kept too, so it is not retried per test."""
+def _scenario(kind: str, version: str) -> dict[str, Any] | Exception:
+    """One boot and one scenario; a failure is kept too, so it is not retried per test."""
     try:
         target = (
             StandInTarget(vtuple(version)) if kind == "standin" else Px4Target(version, INSTANCE[version])
@@ -51,6 +52,51 @@ def _run(kind: str, version: str) -> dict[str, Any] | Exception:
         target.close()
 
 
+#: The real-PX4 scenarios, one thread each, all started together on the first test that needs
+#: one (each version on its own instance): they mostly wait on PX4's clock, so they overlap.
+_PX4_RUNS: dict[str, Future[dict[str, Any] | Exception]] = {}
+
+
+def _start_px4_runs(versions: Iterable[str]) -> None:
+    todo = [v for v in versions if v in BUILDS and v not in _PX4_RUNS]
+    if not todo:
+        return
+    pool = ThreadPoolExecutor(max_workers=len(todo), thread_name_prefix="px4-conformance")
+    for v in todo:
+        _PX4_RUNS[v] = pool.submit(_scenario, "px4", v)
+    pool.shutdown(wait=False)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _px4_runs_of_the_session(request: pytest.FixtureRequest) -> None:
+    """The versions whose real PX4 this session's selected tests compare against."""
+    wanted = {
+        item.callspec.params["version"]
+        for item in request.session.items
+        if item.module is request.module
+        and hasattr(item, "callspec")
+        and "version" in item.callspec.params
+        and not item.name.startswith("test_standin_")
+    }
+    request.addfinalizer(_join_px4_runs)
+    _start_px4_runs(sorted(wanted))
+    for v in sorted(wanted & BUILDS):  # the stand-in sides meanwhile, in this thread
+        _run("standin", v)
+
+
+def _join_px4_runs() -> None:
+    for run in _PX4_RUNS.values():
+        run.result()
+
+
+@functools.cache
+def _run(kind: str, version: str) -> dict[str, Any] | Exception:
+    if kind == "px4":
+        _start_px4_runs([version])
+        return _PX4_RUNS[version].result()
+    return _scenario(kind, version)
+
+
 def observed(kind: str, version: str) -> dict[str, Any]:
     got = _run(kind, version)
     if isinstance(got, Exception):
@@ -61,7 +107,8 @@ def observed(kind: str, version: str) -> dict[str, Any]:
 def both(version: str) -> tuple[dict[str, Any], dict[str, Any]]:
     if version not in BUILDS:
         pytest.skip(f"no PX4 SITL build {version} ({ENV_VAR} unset or without it)")
-    return observed("px4", version), observed("standin", version)
+    standin = observed("standin", version)
+    return observed("px4", version), standin
 
 
 ITEMS = (
@@ -88,17 +135,9 @@ ITEMS = (
 )
 
 
-#: Items that need PX4 to pass its arming checks. PX4 v1.13.3 fed by ``RestFeeder`` never does
-#: (DO_SET_MODE Hold and ARM are TEMPORARILY_REJECTED throughout, with no STATUSTEXT saying
-#: why, "home set" in its log): its settled behaviour is not comparable with this feeder.
-NEEDS_ARMING = frozenset({"hold_disarmed", "loss", "autodisarm_armed", "autodisarm"})
-
-
 @pytest.mark.parametrize("version", VERSIONS)
 @pytest.mark.parametrize("item", ITEMS)
 def test_same_outcome(version, item):
-    if version == "v1.13.3" and item in NEEDS_ARMING:
-        pytest.skip("PX4 v1.13.3 with the resting HIL feeder never passes its arming checks")
     px4, standin = both(version)
     assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}"
 
@@ -108,6 +147,21 @@ def test_same_arming_refusal_in_offboard_without_signal(version):
     px4, standin = both(version)
     for item in ("arm_offboard_no_signal", "arm_no_signal_text"):
         assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="the stand-in emulates no RC-loss failsafe: on 1.13 it behaves as if COM_RCL_EXCEPT had "
+    "its Offboard bit, where PX4 1.13.3 without RC leaves OFFBOARD for Return (NAV_RCL_ACT)",
+)
+def test_same_mode_in_offboard_without_rc_on_1_13():
+    """1.13 state_machine_helper.cpp: OFFBOARD (disarmed, setpoints flowing) with RC never
+    connected and COM_RCL_EXCEPT 0 falls to the RC-loss action; the rest of the scenario sets
+    COM_RCL_EXCEPT's Offboard bit on both sides."""
+    px4, standin = both("v1.13.3")
+    assert standin["offboard_without_rc"] == px4["offboard_without_rc"], (
+        f"PX4 {px4['offboard_without_rc']!r}, stand-in {standin['offboard_without_rc']!r}"
+    )
 
 
 @pytest.mark.parametrize("version", VERSIONS)
