@@ -59,11 +59,11 @@ def _arm(t: Target, arm: bool = True) -> int | None:
 
 
 def _arm_when_ready(t: Target, budget_s: float = 40.0) -> int | None:
-    """Arm, retrying once a second (setpoints streaming) while PX4 answers TEMPORARILY_REJECTED:
-    its estimator settles in wall time, later on a loaded machine."""
-    t0 = t.now()
+    """Arm, retrying once a second (setpoints streaming) while PX4 answers TEMPORARILY_REJECTED,
+    for ``budget_s`` on the autopilot's clock."""
+    c0 = t.clock()
     result = _arm(t)
-    while result == M.MAV_RESULT_TEMPORARILY_REJECTED and t.now() - t0 < budget_s:
+    while result == M.MAV_RESULT_TEMPORARILY_REJECTED and t.clock() - c0 < budget_s:
         t.advance(1.0, lambda _t: t.rates_setpoint(0.0))
         result = _arm(t)
     return result

@@ -36,6 +36,7 @@ from sitl_plant.sitl.procs import free_udp_port
 M = mavlink
 COMPANION = (1, 191)
 STANDARD_GRAVITY_M_S2 = 9.80665
+RCVBUF_BYTES = 4 * 1024 * 1024
 #: Messages whose ``time_usec`` is PX4's boot time (others carry ``time_boot_ms``).
 _BOOT_USEC = frozenset({"HIGHRES_IMU", "ODOMETRY"})
 
@@ -110,15 +111,24 @@ class Target:
         timeout_s: float,
         each: Callable[[float], None] | None = None,
     ) -> M.MAVLink_message | None:
-        """The first ``kind`` message received from now on that satisfies ``predicate``."""
-        t0 = self.now()
-        n = len(self.received)
-        while self.now() - t0 < timeout_s:
+        """The first ``kind`` message received from now on that satisfies ``predicate``, within
+        ``timeout_s`` on the autopilot's clock (on :meth:`now` while that is unknown; at most
+        4 × ``timeout_s`` + 5 s of :meth:`now`, should the autopilot stop sending)."""
+        w0, c0 = self.now(), self.clock()
+        i = len(self.received)
+        while True:
+            c = self.clock()
+            elapsed = self.now() - w0 if math.isnan(c0) or math.isnan(c) else c - c0
+            if elapsed >= timeout_s or self.now() - w0 >= 4.0 * timeout_s + 5.0:
+                return None
             self.advance(0.02, each)
-            for _, m in self.received[n:]:
+            for _, m in self.received[i:]:
                 if m.get_type() == kind and predicate(m):
                     return m
-        return None
+            i = len(self.received)
+
+    def catch_up(self) -> None:
+        """Read what has already arrived, so that :meth:`clock` is current before a request."""
 
     def command(
         self, command: int, *params: float, target: tuple[int, int] | None = None, timeout_s: float = 1.0
@@ -127,6 +137,7 @@ class Target:
         within ``timeout_s``)."""
         p = (list(params) + [0.0] * 7)[:7]
         to = target if target is not None else (self.sysid, 1)
+        self.catch_up()
         self.send(self.mav.command_long_encode(to[0], to[1], command, 0, *p))
         ack = self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
         return None if ack is None else int(ack.result)
@@ -147,11 +158,13 @@ class Target:
 
     def param(self, name: str, timeout_s: float = 1.0) -> tuple[int, float] | None:
         """(param_type, raw param_value) of ``name``, None if not answered."""
+        self.catch_up()
         self.send(self.mav.param_request_read_encode(self.sysid, 1, name.encode(), -1))
         msg = self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, timeout_s)
         return None if msg is None else (int(msg.param_type), float(msg.param_value))
 
     def set_param(self, name: str, raw_value: float, param_type: int) -> None:
+        self.catch_up()
         self.send(self.mav.param_set_encode(self.sysid, 1, name.encode(), raw_value, param_type))
         self.wait_for("PARAM_VALUE", lambda m: m.param_id == name, 1.0)
 
@@ -312,6 +325,9 @@ class Px4Target(Target):
         assert 1 <= instance <= 4, "instances 1-4 only"
         self.ports = Px4Ports(instance)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        # PX4's onboard link sends ~300 datagrams/s; the default buffer (≈ 200 of them) drops
+        # some, HEARTBEATs too, whenever a loaded machine keeps the reader away for a second
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RCVBUF_BYTES)
         sock.bind(("127.0.0.1", self.ports.onboard_remote))
         sock.settimeout(0.005)
         super().__init__(sock, ("127.0.0.1", self.ports.onboard_px4), sysid=1 + instance)
@@ -349,7 +365,10 @@ class Px4Target(Target):
         self, duration_s: float, each: Callable[[float], None] | None = None, period_s: float = 0.05
     ) -> None:
         """Run for ``duration_s`` of PX4's clock (the wall clock until PX4 sends a timestamp;
-        at most 3 × ``duration_s`` + 1 s of wall time, should PX4's clock stop)."""
+        at most 3 × ``duration_s`` + 1 s of wall time, should PX4's clock stop). It starts from
+        the latest message already arrived: a reader that was kept waiting would otherwise start
+        from a stale clock and end early."""
+        self.catch_up()
         wall0 = self.now()
         clock0 = self._clock_s
         wall_end = wall0 + 3.0 * duration_s + 1.0
@@ -369,9 +388,24 @@ class Px4Target(Target):
                 data = self.sock.recv(65536)
             except TimeoutError:
                 continue
-            for msg in self.mav.parse_buffer(data) or []:
-                if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
-                    self._record(t, msg)
+            self._parse(t, data)
+
+    def catch_up(self) -> None:
+        self.sock.setblocking(False)
+        try:
+            while True:
+                try:
+                    data = self.sock.recv(65536)
+                except BlockingIOError:
+                    return
+                self._parse(self.now(), data)
+        finally:
+            self.sock.settimeout(0.005)
+
+    def _parse(self, t: float, data: bytes) -> None:
+        for msg in self.mav.parse_buffer(data) or []:
+            if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == 1:
+                self._record(t, msg)
 
     def close(self) -> None:
         try:
