@@ -2,9 +2,12 @@
 
 Each version's real PX4 is booted once (instances 1-4; SIH on ≥ 1.14, a resting HIL feeder on
 1.13.3) and the same scenario (``scenario.observe``) runs against it and against the stand-in;
-each test compares one item. Needs ``PX4_SITL_DIR`` (a bundle of builds); each version without
-a build is skipped with the reason. The stand-in side alone always runs (``test_standin_*``),
-with the outcomes read from PX4 written in.
+each test compares one item. The real-PX4 scenarios of every version the session selected run
+at once, a thread each, started by the module's first test, while the stand-in sides run in the
+test thread: they mostly wait, and what they observe is measured on PX4's own clock, so running
+them together (or on a loaded machine) does not change it. Needs ``PX4_SITL_DIR`` (a bundle of
+builds); each version without a build is skipped with the reason. The stand-in side alone
+always runs (``test_standin_*``), with the outcomes read from PX4 written in.
 """
 
 from __future__ import annotations
@@ -212,4 +215,10 @@ def test_standin_outcomes_as_seen_on_px4(version):
         entry, armed, in_offboard, lost, back = s["loss"]["COM_OBL_RC_ACT=0"]
         assert (entry, armed) == (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED)
         assert in_offboard == (6, 0, True) and lost == (3, 0, True) and back == (6, 0, True)
+    if v < (1, 14, 0):  # COM_RCL_EXCEPT = 4; the loss action Land (0) or Hold (1), then back
+        for action, fallback in (("COM_OBL_ACT=0", (4, 6, True)), ("COM_OBL_ACT=1", (4, 3, True))):
+            entry, armed, in_offboard, lost, back = s["loss"][action]
+            assert (entry, armed) == (M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_ACCEPTED)
+            assert in_offboard == (6, 0, True) and lost == fallback and back == (6, 0, True)
+        assert s["hold_disarmed"] == M.MAV_RESULT_ACCEPTED
     assert s["autodisarm"] == (True, False)
