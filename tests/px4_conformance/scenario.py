@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import statistics
 import struct
+from collections.abc import Callable
 from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -54,23 +55,29 @@ def _mode_of(hb: Any) -> tuple[int, int, bool]:
     return ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF, bool(hb.base_mode & 0x80))
 
 
-def _arm(t: Target, arm: bool = True) -> int | None:
-    return t.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0)
+def _stream(t: Target) -> Callable[[float], None]:
+    """Zero-rate setpoints, sent by ``advance`` and while a command's ack is awaited: a reader
+    kept waiting on a loaded machine must not open a gap that PX4 takes for a lost signal."""
+    return lambda _t: t.rates_setpoint(0.0)
+
+
+def _arm(t: Target, arm: bool = True, each: Callable[[float], None] | None = None) -> int | None:
+    return t.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1.0 if arm else 0.0, each=each)
 
 
 def _arm_when_ready(t: Target, budget_s: float = 40.0) -> int | None:
     """Arm, retrying once a second (setpoints streaming) while PX4 answers TEMPORARILY_REJECTED,
     for ``budget_s`` on the autopilot's clock."""
     c0 = t.clock()
-    result = _arm(t)
+    result = _arm(t, each=_stream(t))
     while result == M.MAV_RESULT_TEMPORARILY_REJECTED and t.clock() - c0 < budget_s:
-        t.advance(1.0, lambda _t: t.rates_setpoint(0.0))
-        result = _arm(t)
+        t.advance(1.0, _stream(t))
+        result = _arm(t, each=_stream(t))
     return result
 
 
-def _set_mode(t: Target, main: int, sub: int = 0) -> int | None:
-    return t.command(M.MAV_CMD_DO_SET_MODE, CUSTOM, float(main), float(sub))
+def _set_mode(t: Target, main: int, sub: int = 0, each: Callable[[float], None] | None = None) -> int | None:
+    return t.command(M.MAV_CMD_DO_SET_MODE, CUSTOM, float(main), float(sub), each=each)
 
 
 def _mode_after(t: Target, seconds: float, stream: bool) -> tuple[int, int, bool]:
@@ -79,6 +86,21 @@ def _mode_after(t: Target, seconds: float, stream: bool) -> tuple[int, int, bool
     hb = t.heartbeat(each)
     assert hb is not None, "no heartbeat"
     return _mode_of(hb)
+
+
+def _mode_back(t: Target, want: tuple[int, int, bool], limit_s: float = 5.0) -> tuple[int, int, bool]:
+    """Setpoints streaming again: the mode once a heartbeat shows ``want``, else the last one
+    within ``limit_s`` on the autopilot's clock. How long PX4 takes to return after the first
+    setpoint varies (on 1.15.2 SITL, loaded: a heartbeat 1.3 s after it still in Position, the
+    next one in OFFBOARD), and a fixed wait would sample that delay, not where the vehicle goes."""
+    each = lambda _t: t.rates_setpoint(0.0)  # noqa: E731
+    c0 = t.clock()
+    while True:
+        hb = t.heartbeat(each)
+        assert hb is not None, "no heartbeat"
+        mode = _mode_of(hb)
+        if mode == want or t.clock() - c0 >= limit_s:
+            return mode
 
 
 def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
@@ -158,8 +180,8 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     if version[:2] < (1, 14):
         # 1.13 state_machine_helper.cpp: in OFFBOARD with RC lost (here: never connected) and no
         # Offboard bit in COM_RCL_EXCEPT, the RC-loss failsafe (NAV_RCL_ACT, default Return)
-        t.advance(0.3, lambda _t: t.rates_setpoint(0.0))
-        _set_mode(t, OFFBOARD_MAIN)
+        t.advance(0.3, _stream(t))
+        _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
         out["offboard_without_rc"] = _mode_after(t, 1.5, stream=True)
         _set_mode(t, *HOLD)
         t.set_param("COM_RCL_EXCEPT", _int_bits(RCL_EXCEPT_OFFBOARD), M.MAV_PARAM_TYPE_INT32)
@@ -173,13 +195,13 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     loss = {}
     for name, value in actions:
         t.set_param(name, _int_bits(value), M.MAV_PARAM_TYPE_INT32)
-        t.advance(0.3, lambda _t: t.rates_setpoint(0.0))
-        entry = _set_mode(t, OFFBOARD_MAIN)
-        t.advance(0.1, lambda _t: t.rates_setpoint(0.0))
+        t.advance(0.3, _stream(t))
+        entry = _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
+        t.advance(0.1, _stream(t))
         armed = _arm_when_ready(t)
         in_offboard = _mode_after(t, 1.0, stream=True)
         lost = _mode_after(t, 2.0, stream=False)
-        back = _mode_after(t, 1.5, stream=True)
+        back = _mode_back(t, in_offboard)
         loss[f"{name}={value}"] = (entry, armed, in_offboard, lost, back)
         _arm(t, False)
         _set_mode(t, *HOLD)
@@ -187,9 +209,9 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     out["loss"] = loss
     # --- auto-disarm: armed in OFFBOARD with zero thrust, no takeoff ---------------------------------
     t.set_param("COM_OBL_RC_ACT" if version[:2] >= (1, 14) else "COM_OBL_ACT", 0.0, M.MAV_PARAM_TYPE_INT32)
-    t.advance(0.3, lambda _t: t.rates_setpoint(0.0))
-    _set_mode(t, OFFBOARD_MAIN)
-    t.advance(0.1, lambda _t: t.rates_setpoint(0.0))
+    t.advance(0.3, _stream(t))
+    _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
+    t.advance(0.1, _stream(t))
     out["autodisarm_armed"] = _arm_when_ready(t)
     keep = lambda _t: t.rates_setpoint(0.0)  # noqa: E731
     t.advance(8.0, keep)

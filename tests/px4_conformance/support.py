@@ -131,15 +131,20 @@ class Target:
         """Read what has already arrived, so that :meth:`clock` is current before a request."""
 
     def command(
-        self, command: int, *params: float, target: tuple[int, int] | None = None, timeout_s: float = 1.0
+        self,
+        command: int,
+        *params: float,
+        target: tuple[int, int] | None = None,
+        timeout_s: float = 1.0,
+        each: Callable[[float], None] | None = None,
     ) -> int | None:
         """COMMAND_LONG (to the autopilot unless ``target``); the COMMAND_ACK result (None: none
-        within ``timeout_s``)."""
+        within ``timeout_s``). ``each`` keeps running while the ack is awaited (setpoints)."""
         p = (list(params) + [0.0] * 7)[:7]
         to = target if target is not None else (self.sysid, 1)
         self.catch_up()
         self.send(self.mav.command_long_encode(to[0], to[1], command, 0, *p))
-        ack = self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s)
+        ack = self.wait_for("COMMAND_ACK", lambda m: m.command == command, timeout_s, each)
         return None if ack is None else int(ack.result)
 
     def heartbeat(self, each: Callable[[float], None] | None = None) -> M.MAVLink_message | None:
