@@ -55,6 +55,8 @@ GCS_COMPID = 190
 LOCKSTEP_REFUSAL = "not supported with lockstep enabled"
 #: PX4 time the demo leaves PX4 disarmed after setting the airframe (two allocator polls), s.
 ALLOCATOR_SETTLE_S = 2.5
+STALL_S = 60.0
+"""Wall time PX4's own clock may stand still before the demo gives up, s."""
 
 
 def gcs_link(px4: Px4Sitl) -> AutopilotLink:
@@ -123,13 +125,45 @@ def statustexts(msgs: list[Any]) -> list[str]:
     return [m.text for m in msgs if m.get_type() == "STATUSTEXT"]
 
 
-def watch_arming(link: AutopilotLink, companion: subprocess.Popen[bytes], timeout_s: float) -> dict[str, Any]:
+class Px4Clock:
+    """PX4's own time as the GCS link sees it (time_boot_ms of its samples), s, and how long
+    (wall, s) it has not advanced: the demo's limits are on PX4's time, and the wall clock only
+    tells a PX4 that has stopped."""
+
+    def __init__(self, link: AutopilotLink) -> None:
+        self._link = link
+        self._last: float | None = None
+        self._wall_at_last = time.monotonic()
+        self.start: float | None = None
+
+    def now(self) -> float | None:
+        t = self._link.autopilot_time_s
+        if t is not None and (self._last is None or t > self._last):
+            self._last = t
+            self._wall_at_last = time.monotonic()
+            self.start = t if self.start is None else self.start
+        return self._last
+
+    def elapsed(self) -> float:
+        """PX4 time since this clock first saw one, s (0 before)."""
+        t = self.now()
+        return 0.0 if t is None or self.start is None else t - self.start
+
+    def stalled_s(self) -> float:
+        self.now()
+        return time.monotonic() - self._wall_at_last
+
+
+def watch_arming(
+    link: AutopilotLink, companion: subprocess.Popen[bytes], timeout_s: float, stall_s: float = STALL_S
+) -> dict[str, Any]:
     """Watch (on the GCS link) the companion enter OFFBOARD and arm PX4 by itself; PX4's
     STATUSTEXTs meanwhile (its refusals while the estimator settles) are kept for the report.
-    Returns when PX4 is armed in OFFBOARD, the companion has exited, or ``timeout_s`` (wall) ran out."""
+    Returns when PX4 is armed in OFFBOARD, the companion has exited, ``timeout_s`` of PX4's time
+    passed, or PX4's time stood still for ``stall_s`` of wall time."""
     seen: list[str] = []
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline and companion.poll() is None:
+    clock = Px4Clock(link)
+    while clock.elapsed() < timeout_s and clock.stalled_s() < stall_s and companion.poll() is None:
         for msg in link.service():
             if msg.get_type() == "STATUSTEXT" and msg.text not in seen:
                 seen.append(msg.text)
@@ -147,17 +181,25 @@ def watch_arming(link: AutopilotLink, companion: subprocess.Popen[bytes], timeou
 
 
 def watch_flight(
-    link: AutopilotLink, companion: subprocess.Popen[bytes], companion_log: Path, budget_s: float
+    link: AutopilotLink,
+    companion: subprocess.Popen[bytes],
+    companion_log: Path,
+    budget_s: float,
+    stall_s: float = STALL_S,
 ) -> str | None:
     """Wait for the companion to finish its mission. Returns why it was stopped early, if it was:
-    PX4 disarmed, or the companion left its mission (it then waits for an operator's re-entry
-    that this demo does not make), or the wall-time budget ran out."""
-    deadline = time.monotonic() + budget_s
+    PX4 disarmed (10 s of PX4's time), or the companion left its mission (it then waits for an
+    operator's re-entry that this demo does not make), or ``budget_s`` of PX4's time passed, or
+    PX4's time stood still for ``stall_s`` of wall time (a slow machine only slows it down)."""
+    clock = Px4Clock(link)
     disarmed_since: float | None = None
     while companion.poll() is None:
-        if time.monotonic() > deadline:
+        if clock.elapsed() > budget_s:
             companion.terminate()
-            return f"the companion did not finish within {budget_s:.0f} s"
+            return f"the companion did not finish within {budget_s:.0f} s of PX4's time"
+        if clock.stalled_s() > stall_s:
+            companion.terminate()
+            return f"PX4's time stood still for {stall_s:.0f} s"
         link.wait_until(lambda: False, 1.0)
         text = companion_log.read_text(errors="replace") if companion_log.exists() else ""
         tail = text.split("-> mission", 1)[1] if "-> mission" in text else ""
@@ -166,9 +208,10 @@ def watch_flight(
                 line = next(ln for ln in tail.splitlines() if needle in ln)
                 companion.terminate()
                 return "companion left its mission: " + line.split("INFO ", 1)[-1]
-        if link.state is not None and not link.state.armed:
-            disarmed_since = disarmed_since or time.monotonic()
-            if time.monotonic() - disarmed_since > 10.0:
+        t = clock.now()
+        if link.state is not None and not link.state.armed and t is not None:
+            disarmed_since = t if disarmed_since is None else disarmed_since
+            if t - disarmed_since > 10.0:
                 companion.terminate()
                 return "PX4 disarmed during the mission"
         else:
@@ -337,9 +380,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
             result["flown"] = False
             return result
         result["operator"] = watch_arming(gcs, companion, timeout_s=180.0)
-        result["stopped_early"] = watch_flight(
-            gcs, companion, out / "companion.log", args.duration * 6.0 + 120.0
-        )
+        result["stopped_early"] = watch_flight(gcs, companion, out / "companion.log", args.duration + 60.0)
         gcs.close()
     finally:
         if companion is not None:

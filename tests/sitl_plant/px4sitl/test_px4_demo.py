@@ -21,17 +21,12 @@ from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
 
 BUILDS = {b.version for b in list_builds()}
 DEMO_TIMEOUT_S = 900.0
+
+
 #: The yaw limit is broken on real PX4 in every run measured (max |r| 0.33–1.44 rad/s): PX4
 #: low-passes its gyro (IMU_GYRO_CUTOFF 40 Hz, ≈ 4–6 ms of delay) and the companion's AISMBC yaw
 #: law on the paddle wheels tolerates less than about 3 ms of measurement delay (docs/px4.md §6).
 #: The yaw law is being reworked in companion/control; this marker flips when that lands.
-YAW_LIMIT_XFAIL = pytest.mark.xfail(
-    strict=True,
-    reason="yaw-rate limit broken on real PX4 (max |r| 0.33-1.44 rad/s vs 0.3): PX4's gyro filter "
-    "lag in the companion's AISMBC yaw loop",
-)
-
-
 def run_demo(version: str, profile: str, instance: int, out: Path) -> tuple[int, dict[str, Any], str]:
     """The demo as a user runs it (no experiment options); (exit code, summary, stdout)."""
     if version not in BUILDS:
@@ -94,7 +89,6 @@ def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, request: pytest.Fix
     assert s["pitch_limit_kept"]
 
 
-@YAW_LIMIT_XFAIL
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_keeps_the_yaw_rate_limit(case: str, request: pytest.FixtureRequest) -> None:
     s = request.getfixturevalue(case)
