@@ -354,6 +354,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             1 for t in world.get("timeout_physics_times_s", []) if t0 < t < t0 + args.duration
         ),
         extra_wheel_frames=world.get("extra_wheel_frames", 0),
+        epoch_catch_ups=world.get("epoch_catch_ups", 0),
         max_lockstep_wait_s=world.get("max_wait_s"),
         **result,
     )

@@ -43,6 +43,7 @@ from typing import IO
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.odrive.emulated import EmulatedDrivePair
 from sitl_plant.physics.disturbance import Disturbance, DisturbanceSpec
@@ -163,6 +164,8 @@ class WorldCounters:
     realtime_overruns: int = 0
     wait_mavlink_s: float = 0.0
     wait_can_s: float = 0.0
+    epoch_catch_ups: int = 0
+    """Lockstep: the physics epoch waited for the companion's answer to it (it was one behind)."""
     timeout_physics_times_s: list[float] = field(default_factory=list)
     """Physics time of each lockstep timeout (the first 100)."""
 
@@ -210,6 +213,8 @@ class SitlWorld:
         self._mav_engaged = False
         self._can_engaged = False
         self._can_after_wait: list[int] | None = None
+        self._disarmed_wait = False
+        """The last lockstep wait ended because the autopilot was disarmed: pace in real time."""
         self.stop_requested = False
         self._att_step: int | None = None
         self._answer_pending = [False, False]
@@ -298,10 +303,12 @@ class SitlWorld:
         if self.standin is not None:
             req = self.standin.receive(t, self._telemetry)
             self._request = req
+            epoch_now = False
             if self.epoch_s is None and req.armed and req.mode == OFFBOARD and not req.failsafe_active:
                 self.epoch_s = t
                 self.epoch_wall_s = time.monotonic()
                 self.standin.restart_streams(t)
+                epoch_now = True
             if self.drives is not None:
                 self.drives.step(t)
             # Counts before the ATTITUDE goes out: a fast companion may answer before we look.
@@ -322,6 +329,13 @@ class SitlWorld:
         )
         if self.config.lockstep and att_sent:
             self._lockstep_wait(t, *before)
+            if epoch_now and self._behind_at_epoch(req, before[0]):
+                # The companion answered the instant before this one only now (a late answer
+                # at the engagement of a channel keeps it one instant behind a world with
+                # nothing to compute): its answer to this ATTITUDE is on its way. Take it, so
+                # the physics starts with the companion's first command of the mission.
+                self.counters.epoch_catch_ups += 1
+                self._lockstep_wait(t, before[0] + 1, [c + 1 for c in before[1]])
         if self.standin is not None:
             self._note_answer_delays(att_sent)
         if self.faults.specs:
@@ -394,6 +408,7 @@ class SitlWorld:
         t0 = time.monotonic()
         deadline = t0 + self.config.peer_timeout_s
         self.counters.lockstep_waits += 1
+        self._disarmed_wait = False
         t_mav = None
         while True:
             mav_ok = self.standin.setpoints_received > mav_before
@@ -412,10 +427,13 @@ class SitlWorld:
             if self.stop_requested:
                 break
             if self.epoch_s is not None and not self.standin.armed:
-                # Disarmed after the flight (e.g. the companion's safe stop): no setpoint or wheel
-                # command can move the robot any more, so waiting for one would only stall the
-                # autopilot's clock, and with it the HEARTBEAT that confirms the disarm.
+                # Disarmed (the companion's safe stop, or a loss action): no setpoint can move
+                # the robot, and a companion waiting for the HEARTBEAT that confirms a disarm
+                # sends none, so waiting would only stall the autopilot's clock. The world then
+                # paces in real time (``pace``), as with nothing to wait for: never faster, so
+                # the companion's view of the autopilot's time keeps its usual pace.
                 self.counters.waits_ended_disarmed += 1
+                self._disarmed_wait = True
                 break
             if need_can and self._can_peer_gone():
                 # The hub saw the companion hang up: it is gone, wait for neither channel
@@ -460,6 +478,20 @@ class SitlWorld:
             )
             self._can_after_wait = counts
 
+    def _behind_at_epoch(self, before_wait: ActuatorRequest, mav_before: int) -> bool:
+        """At the physics epoch: did the wait take the companion's answer to the previous
+        instant? Two setpoints came (both answers), or the set-point in use is still the one
+        from before this instant's ATTITUDE (the companion's first mission command differs
+        from the idle stream it sent while waiting for OFFBOARD). A companion that does not
+        start flying at that instant answers idle too: the world then waits for it up to
+        ``peer_timeout_s``, as for any silent peer."""
+        assert self.standin is not None
+        if not self._mav_engaged:
+            return False
+        if self.standin.setpoints_received - mav_before >= 2:
+            return True
+        return _setpoint_key(self._request) == _setpoint_key(before_wait)
+
     def _note_answer_delays(self, att_sent: bool) -> None:
         """Histogram the stand-in steps from each ATTITUDE to the arrival of the setpoint
         and of both wheel commands that followed it (real time: the answer's timing)."""
@@ -501,7 +533,8 @@ class SitlWorld:
         now = time.monotonic()
         if self._wall0 is None:
             self._wall0 = now - self.t_s
-        if self.config.lockstep and (self._mav_engaged or self._can_engaged) and not self.faults.silenced:
+        waiting = (self._mav_engaged or self._can_engaged) and not self._disarmed_wait
+        if self.config.lockstep and waiting and not self.faults.silenced:
             self._wall0 = now - self.t_s  # re-anchor: never sprint to catch up later
             return
         ahead = self._wall0 + self.t_s - now
@@ -518,3 +551,13 @@ class SitlWorld:
 
 #: For each PX4 motor index, the paper rotor index (inverse of PAPER_TO_PX4_MOTOR).
 _PX4_TO_PAPER = PX4_TO_PAPER_MOTOR
+
+
+def _setpoint_key(req: ActuatorRequest | None) -> tuple[object, ...]:
+    """The companion's set-point in use: its body rates and thrust with ``rates`` (the outputs
+    there come from the stand-in's own rate loop), else the outputs it set."""
+    if req is None:
+        return ()
+    if req.profile is SetpointProfile.RATES:
+        return (req.profile, req.body_rate_sp_rad_s, req.thrust_sp_norm)
+    return (req.profile, req.rotor_cmd_norm)

@@ -74,16 +74,10 @@ def _busy(n: int) -> list[subprocess.Popen]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "known nondeterminism: the first physics row sometimes carries idle instead of "
-        "mission rotor commands (the mission start and the plant's first armed-OFFBOARD "
-        "instant do not always coincide)"
-    ),
-)
 def test_same_seed_gives_the_same_truth_log_idle_and_with_both_cores_busy(tmp_path):
-    """Over the mission (after it the processes stop on the wall clock, so the tail varies)."""
+    """Over the mission (after it the processes stop on the wall clock, so the tail varies).
+    The physics starts with the companion's first mission command, also when the companion
+    was one instant behind the plant at the epoch (``epoch_catch_ups``)."""
     a = run_demo(demo_args(tmp_path / "a", duration=6.0, seed=3))
     spinners = _busy(2)
     try:
@@ -100,7 +94,8 @@ def test_same_seed_gives_the_same_truth_log_idle_and_with_both_cores_busy(tmp_pa
     rows_a, rows_b = mission_rows(tmp_path / "a" / "truth.csv"), mission_rows(tmp_path / "b" / "truth.csv")
     print(
         f"\nidle run {a['real_time_factor']:.2f}x, busy run {b['real_time_factor']:.2f}x real time; "
-        f"extra wheel frames {a['extra_wheel_frames']}, {b['extra_wheel_frames']}"
+        f"extra wheel frames {a['extra_wheel_frames']}, {b['extra_wheel_frames']}; epoch catch-ups "
+        f"{a['epoch_catch_ups']}, {b['epoch_catch_ups']}"
     )
     assert len(rows_a) == 1500
     assert rows_a == rows_b

@@ -322,137 +322,157 @@ def rotor_cmds(d: np.ndarray) -> np.ndarray:
     return np.stack([d[f"cmd_w{i}"] for i in range(1, 5)], axis=1)
 
 
-def _silence_checks(d: np.ndarray, fault: dict) -> dict:
-    """Plant-side numbers of one mavlink-silence fault (see test docstrings)."""
+# --- link loss -----------------------------------------------------------------------------
+#
+# The fault rig's autopilot is PX4 1.15.2 set up by ``preflight --apply`` for actuator-set:
+# COM_OBL_RC_ACT = Disarm and COM_DISARM_PRFLT < 0. On PX4 the DO_SET_ACTUATOR outputs are
+# latched until disarm, so the safe sequence on a lost link is: no setpoint and no wheel
+# command from the companion, the stand-in disarms COM_OF_LOSS_T after the last setpoint
+# (holding the latched outputs until then), the drives' watchdog stops the wheels, and
+# nothing flies again until the operator re-arms and re-enters OFFBOARD. The companion runs
+# on the autopilot's clock (lockstep), so the whole sequence is on simulated time.
+
+DRIVE_WATCHDOG_S = 0.5  # cdr-plant --watchdog-timeout default
+WATCHDOG_EXPIRED = 0x1000000  # ODrive AxisError.WATCHDOG_TIMER_EXPIRED
+
+
+def _loss_sequence(d: np.ndarray, t0: float) -> dict:
+    """Plant-side instants of a loss that starts at physics time ``t0``: the last setpoint
+    (from the stand-in's setpoint age at the disarm), the disarm, and the rotor commands
+    applied from the last setpoint until the disarm (the latched outputs)."""
     t = d["t_s"]
-    t0, t1 = fault["started_s"], fault["ended_s"]
-    stop_wheels_s = fault["wheels_zero_at_s"] - t0
-    late_setpoints = [x for x in fault["setpoint_times_s"] if x > t0 + ATTITUDE_TIMEOUT_S + PERIOD_S]
-    fs_row = np.argmax((d["failsafe"] > 0) & (t >= t0))
-    assert d["failsafe"][fs_row] > 0, "the offboard failsafe never engaged"
-    # stand-in time since the last setpoint when the failsafe engaged (= its loss delay)
-    failsafe_delay_s = float(d["sp_age_s"][fs_row])
+    disarm = int(np.argmax((t >= t0) & (d["armed"] == 0)))
+    assert t[disarm] >= t0 and d["armed"][disarm] == 0, "the stand-in never disarmed"
+    age = float(d["sp_age_s"][disarm])
+    last = float(t[disarm]) - age
+    held = (t >= last - 1e-9) & (t < t[disarm])
     return dict(
-        stop_wheels_after_silence_s=stop_wheels_s,
-        late_setpoints=late_setpoints,
-        failsafe_after_last_setpoint_s=failsafe_delay_s,
-        failsafe_at_s=float(t[fs_row]),
-        t0=t0,
-        t1=t1,
+        disarm_row=disarm,
+        disarm_at_s=float(t[disarm]),
+        last_setpoint_s=last,
+        disarm_after_last_setpoint_s=age,
+        held=rotor_cmds(d)[held],
     )
 
 
-# --- link loss -----------------------------------------------------------------------------
-
-
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "written for the Hold loss action; with actuator-set PX4 is set to COM_OBL_RC_ACT "
-        "7 (Disarm), so a link loss disarms instead of raising the failsafe: to be "
-        "rewritten for that sequence"
-    ),
-)
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_link_loss_stops_wheels_and_setpoints_and_needs_the_operator_to_reenter(tmp_path):
-    """Silence 3 s from t = 4 s. The companion (no --arm; the operator flies it) must zero both
-    wheels within two control periods after its 0.1 s attitude timeout, send no setpoint
-    during the rest of the silence, the stand-in's failsafe must engage COM_OF_LOSS_T after
-    the last setpoint, and the companion must not fly again until the operator switches
-    OFFBOARD again (at t = 9 s, 2 s after the link came back)."""
-    lockstep = True
-    rig = Rig(tmp_path, lockstep, faults=["mavlink-silence@4:3"], plant_duration_s=40.0, patient=False)
+def test_link_loss_disarms_stops_the_wheels_and_needs_the_operator_to_rearm_and_reenter(tmp_path):
+    """Silence 3 s from t = 4 s; the operator flies (no --arm). During the silence the plant
+    receives no setpoint; the stand-in holds the latched outputs and disarms COM_OF_LOSS_T
+    after the last setpoint; the drives' watchdog stops both wheels. With the link back the
+    vehicle stays disarmed (rotors and wheels 0) while the companion streams idle setpoints,
+    until the operator re-arms and switches OFFBOARD (t = 9 s): then it flies again; the
+    wheels turn again after the operator clears the drives' latched watchdog expiry (SIGUSR1,
+    t = 10 s)."""
+    rig = Rig(tmp_path, lockstep=True, faults=["mavlink-silence@4:3"], plant_duration_s=40.0)
     try:
-        rig.start_companion("a", arm=False, duration_s=30.0)
+        comp = rig.start_companion("a", arm=False, duration_s=30.0)
         rig.operator_offboard()
         rig.wait_physics(9.0)
         reentry_t = rig.physics_time()
-        rig.operator_offboard(arm=False)
+        rig.operator_offboard(arm=True)
+        rig.wait_physics(10.0)
+        clear_t = rig.physics_time()
+        comp.send_signal(signal.SIGUSR1)
         rig.wait_physics(12.0)
+        end_t = rig.physics_time()
     finally:
         plant = rig.close()
     d = truth(rig.truth)
     t = d["t_s"]
+    cmds = rotor_cmds(d)
     fault = plant["faults"]["faults"][0]
-    c = _silence_checks(d, fault)
+    t0, t1 = fault["started_s"], fault["ended_s"]
+    s = _loss_sequence(d, t0)
+    wheels_zero_s = fault["wheels_zero_at_s"] - t0
     print(
-        f"\nlink loss ({'lockstep' if lockstep else 'real time'}): wheels 0 after "
-        f"{c['stop_wheels_after_silence_s']:.3f} s of silence; "
-        f"failsafe {c['failsafe_after_last_setpoint_s']:.3f} s "
-        f"after the last setpoint; setpoints during the silence {fault['setpoints_during']} "
-        f"(after the timeout {len(c['late_setpoints'])}); re-entry requested at {reentry_t:.2f} s"
+        f"\nlink loss (lockstep): setpoints during the silence {fault['setpoints_during']}; disarmed "
+        f"{s['disarm_after_last_setpoint_s']:.3f} s after the last setpoint; wheels 0 "
+        f"{wheels_zero_s:.3f} s into the silence (drive watchdog); re-entry at {reentry_t:.2f} s"
     )
-    assert c["stop_wheels_after_silence_s"] <= ATTITUDE_TIMEOUT_S + 2 * PERIOD_S
-    assert c["late_setpoints"] == []
-    assert COM_OF_LOSS_T <= c["failsafe_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
-    # wheels stay at 0 for the whole silence and until the re-entry
-    hold = (t >= fault["wheels_zero_at_s"]) & (t < reentry_t)
-    assert np.all(d["cmd_wl"][hold] == 0.0) and np.all(d["cmd_wr"][hold] == 0.0)
-    # no flying between the failsafe and the operator's switch: not OFFBOARD, rotors at the safe 0
-    idle = (t >= c["failsafe_at_s"]) & (t < reentry_t)
-    assert idle.sum() > 100
-    assert np.all(d["offboard"][idle] == 0) and np.all(rotor_cmds(d)[idle] == 0.0)
-    # link back: the companion streams idle setpoints (setpoint age ~0) but does not fly
-    back = (t > c["t1"] + 0.1) & (t < reentry_t)
-    assert np.all(d["sp_age_s"][back] < 0.05)
-    # after the operator's switch it flies again
-    after = t > reentry_t + 1.0
-    assert np.all(d["offboard"][after] == 1) and np.all(rotor_cmds(d)[after].max(axis=1) > 100.0)
-    assert np.any(d["cmd_wl"][after] != 0.0)
-    assert np.all(np.isfinite(rotor_cmds(d)))
-    assert plant["world"]["non_finite_commands"] == 0
+    assert fault["setpoints_during"] == 0
+    assert COM_OF_LOSS_T <= s["disarm_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
+    assert s["disarm_at_s"] < t1  # the loss action, not the link's return
+    # until the disarm the stand-in drives the latched DO_SET_ACTUATOR values, nothing new
+    assert len(s["held"]) > 0 and np.all(s["held"] == s["held"][0]) and s["held"][0].max() > 100.0
+    # the drives' watchdog (no wheel command during the silence) stops both wheels
+    assert 0.0 < wheels_zero_s <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
+    stopped = (t >= fault["wheels_zero_at_s"]) & (t < clear_t)
+    assert np.all(d["cmd_wl"][stopped] == 0.0) and np.all(d["cmd_wr"][stopped] == 0.0)
+    assert np.all(d["drive_cl_l"][stopped] == 0) and np.all(d["drive_cl_r"][stopped] == 0)
+    # disarmed, rotors at 0, from the disarm until the operator's re-entry, link back or not
+    down = (t >= s["disarm_at_s"]) & (t < reentry_t)
+    assert down.sum() > 500
+    assert np.all(d["armed"][down] == 0) and np.all(cmds[down] == 0.0)
+    # link back: the companion streams (idle) setpoints again, which move nothing while disarmed
+    back = (t > t1) & (t < reentry_t)
+    assert back.sum() > 100 and np.nanmin(d["sp_age_s"][back]) <= PERIOD_S + 1e-9
+    # the operator re-armed and re-entered: it flies again; the wheels after the clear
+    after = (t > reentry_t + 1.0) & (t < end_t)  # the companion's safe stop comes after end_t
+    assert np.all(d["armed"][after] == 1) and np.all(d["offboard"][after] == 1)
+    assert np.all(cmds[after].max(axis=1) > 100.0)
+    assert np.any(d["cmd_wl"][t > clear_t] != 0.0)
+    assert np.all(np.isfinite(cmds)) and plant["world"]["non_finite_commands"] == 0
+    c = rig.companion_summary("a")
+    assert c["stale_events"] == 1 and c["drive_clear_requests"] == 1
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "written for the Hold loss action; with Disarm on loss (actuator-set) the "
-        "companion cannot re-enter without re-arming and exits 1: to be rewritten"
-    ),
-)
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_link_loss_with_arm_reenters_only_after_the_link_is_back(tmp_path):
-    """run_demo (lockstep, the companion arms itself) with the silence passed through
-    --plant-arg: the same plant-side numbers; the re-entry comes from --arm, at least 0.5 s
-    of idle streaming after the link is back."""
+def test_link_loss_with_arm_rearms_only_after_the_link_is_back(tmp_path):
+    """run_demo (lockstep, PX4 1.15.2, actuator-set, the companion arms itself) with the
+    silence passed through --plant-arg: the same plant-side sequence (no setpoint during the
+    silence, disarm COM_OF_LOSS_T after the last setpoint, wheels stopped by the drives'
+    watchdog); the companion re-arms and re-enters (--arm) only after the link is back and
+    0.5 s of idle streaming; the wheels stay at 0 (the drives' latched watchdog expiry is
+    the operator's to clear) and the companion reports the drive fault."""
     args = argparse.Namespace(
         realtime=False,
         serial=False,
         duration=9.0,
         mission="circle",
-        profile="actuator-legacy",
-        px4_version="1.13.3",
+        profile=PROFILE,
+        px4_version=PX4_VERSION,
         seed=0,
         out=str(tmp_path),
         summary_json=None,
         companion_arm=True,
-        companion_set=[f"control.attitude_timeout_s={ATTITUDE_TIMEOUT_S}"],  # the timeout under test
+        companion_set=[],
         plant_arg=["--fault=mavlink-silence@3:2"],
         plots=False,
     )
-    s = run_demo(args)
+    run_demo(args)
     plant = json.loads((tmp_path / "plant_summary.json").read_text())
     comp = json.loads((tmp_path / "companion_summary.json").read_text())
     d = truth(tmp_path / "truth.csv")
     t = d["t_s"]
+    cmds = rotor_cmds(d)
     fault = plant["faults"]["faults"][0]
-    c = _silence_checks(d, fault)
-    back = np.argmax((t > c["failsafe_at_s"]) & (d["offboard"] == 1))
+    t0, t1 = fault["started_s"], fault["ended_s"]
+    s = _loss_sequence(d, t0)
+    rearm = int(np.argmax((t > s["disarm_at_s"]) & (d["armed"] == 1)))
+    flying = int(np.argmax((t > s["disarm_at_s"]) & (cmds.max(axis=1) > 100.0)))
     print(
-        f"\nlink loss (lockstep, --arm): wheels 0 after {c['stop_wheels_after_silence_s']:.3f} s; failsafe "
-        f"{c['failsafe_after_last_setpoint_s']:.3f} s after the last setpoint; "
-        f"OFFBOARD again at {t[back]:.2f} s "
-        f"(link back at {c['t1']:.2f} s); deadline misses {s['deadline_miss_ratio']:.4f}"
+        f"\nlink loss (lockstep, --arm): disarmed {s['disarm_after_last_setpoint_s']:.3f} s after the "
+        f"last setpoint; link back at {t1:.2f} s; re-armed at {t[rearm]:.2f} s, flying at {t[flying]:.2f} s"
     )
-    assert c["stop_wheels_after_silence_s"] <= ATTITUDE_TIMEOUT_S + 2 * PERIOD_S
-    assert c["late_setpoints"] == []
-    assert COM_OF_LOSS_T <= c["failsafe_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
-    # 0.5 s of idle streaming at 250 Hz = 125 setpoints, the first at the link's return, the
-    # 125th one period short of 0.5 s later
-    assert d["offboard"][back] == 1 and t[back] >= c["t1"] + 0.5 - PERIOD_S - 1e-9
-    assert comp["stale_events"] == 1 and comp["state"] == "stopped"
+    assert fault["setpoints_during"] == 0
+    assert COM_OF_LOSS_T <= s["disarm_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
+    assert len(s["held"]) > 0 and np.all(s["held"] == s["held"][0])
+    assert 0.0 < fault["wheels_zero_at_s"] - t0 <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
+    # disarmed with the rotors at 0 until the companion re-armed, which it did only after
+    # 0.5 s of idle setpoints (125 at 250 Hz, the first at the link's return) on the link
+    down = (t >= s["disarm_at_s"]) & (t < t[rearm])
+    assert np.all(d["armed"][down] == 0) and np.all(cmds[down] == 0.0)
+    assert d["armed"][rearm] == 1 and t[rearm] >= t1 + 0.5 - PERIOD_S - 1e-9
+    assert d["offboard"][flying] == 1 and t[flying] >= t[rearm]
+    # the wheels stay stopped: the watchdog expiry is latched in the drives
+    late = t >= fault["wheels_zero_at_s"]
+    assert np.all(d["cmd_wl"][late] == 0.0) and np.all(d["cmd_wr"][late] == 0.0)
+    assert comp["stale_events"] == 1 and comp["state"] == "stopped" and comp["exit_code"] == 0
+    assert comp["drive_faults"] >= 1
+    assert comp["drive_fault_events"][0]["axis_error"]["left"] & WATCHDOG_EXPIRED
 
 
 # --- drive faults --------------------------------------------------------------------------
@@ -529,65 +549,90 @@ def test_drive_faults_stop_both_wheels_hold_attitude_and_clear_on_sigusr1(tmp_pa
 # --- companion killed and restarted --------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason=(
-        "written for the stand-in that zeroed outputs on failsafe; PX4 (and now the "
-        "stand-in) keeps latched DO_SET_ACTUATOR outputs until the Disarm loss action: "
-        "the held-command window assertion needs rewriting"
-    ),
-)
+def _wait_log(rig: Rig, path: Path, text: str, stall_s: float = 60.0) -> None:
+    """Wait until ``text`` appears in ``path`` while the plant runs (fail after ``stall_s``
+    wall seconds of nothing: a dead-process guard, not a behaviour timer)."""
+    since = time.monotonic()
+    while text not in (path.read_text() if path.exists() else ""):
+        assert rig.plant.poll() is None, (rig.out / "plant.log").read_text()[-2000:]
+        assert time.monotonic() - since < stall_s, f"{text!r} never in {path.name}"
+        time.sleep(0.05)
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(300)
-def test_companion_sigkill_and_restart(tmp_path):
+def test_companion_sigkill_disarms_stops_the_wheels_and_a_restart_does_not_resume_by_itself(tmp_path):
     """SIGKILL at t = 4 s (lockstep: the plant's CAN hub sees the companion hang up and the
-    world paces in real time until a companion answers again), restart 1.5 s (wall) later
-    with --arm. The plant applies the last
-    rotor command at most COM_OF_LOSS_T (+ one control period) after the last setpoint, then
-    the safe zeros; nothing non-finite ever; the new companion clears the latched watchdog
-    expiry of the drives, reconnects and flies again."""
-    lockstep = True
-    rig = Rig(tmp_path, lockstep, plant_duration_s=40.0)
+    world paces in real time). PX4 holds the latched outputs and disarms COM_OF_LOSS_T
+    after the last setpoint (offboard loss, Disarm); the drives' watchdog stops the wheels.
+    A companion restarted without --arm clears the drives' latched watchdog expiry, streams
+    idle setpoints and does not fly: the vehicle stays disarmed for 2 s of simulated time
+    after it streams, until the operator re-arms and re-enters; then it flies again, wheels
+    included. Nothing non-finite ever reaches the plant."""
+    rig = Rig(tmp_path, lockstep=True, plant_duration_s=60.0)
     try:
         first = rig.start_companion("a", arm=True, duration_s=30.0)
         rig.wait_physics(4.0)
+        kill_t = rig.physics_time()
         first.send_signal(signal.SIGKILL)
         first.wait(10)
-        time.sleep(1.5)
-        second = rig.start_companion("b", arm=True, duration_s=3.0)
+        second = rig.start_companion("b", arm=False, duration_s=3.0)
+        _wait_log(rig, tmp_path / "companion-b.log", "-> streaming")
+        streaming_t = rig.physics_time()
+        rig.wait_physics(streaming_t + 2.0)
+        reentry_t = rig.physics_time()
+        rig.operator_offboard(arm=True)
         wait_exit(rig, second)
     finally:
         plant = rig.close()
     d = truth(rig.truth)
     t = d["t_s"]
     cmds = rotor_cmds(d)
-    # the last setpoint before the kill: the first row after 4 s whose setpoint age passes 50 ms
-    k = np.argmax((t >= 4.0) & (d["sp_age_s"] > 0.05))
-    t_last = t[k] - d["sp_age_s"][k]
-    safe = np.argmax((t > t_last) & np.all(cmds == 0.0, axis=1))
-    stale_s = t[safe] - t_last
-    wheels = np.argmax((t > t_last) & (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0))
-    back = np.argmax((t > t[safe]) & (d["offboard"] == 1) & (cmds.max(axis=1) > 0))
+    s = _loss_sequence(d, kill_t)
+    wheels = int(np.argmax((t > s["last_setpoint_s"]) & (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0)))
+    back = int(np.argmax((t > reentry_t) & (d["armed"] == 1) & (cmds.max(axis=1) > 100.0)))
     b = rig.companion_summary("b")
     log_b = (tmp_path / "companion-b.log").read_text()
     print(
-        f"\nSIGKILL ({'lockstep' if lockstep else 'real time'}): last setpoint {t_last:.3f} s, "
-        "rotors at the safe 0 "
-        f"{stale_s:.3f} s later, wheels 0 {t[wheels] - t_last:.3f} s later (drive watchdog), flying again at "
-        f"{t[back]:.2f} s; restarted companion: {b['mission_cycles']} mission cycles"
+        f"\nSIGKILL (lockstep): last setpoint {s['last_setpoint_s']:.3f} s, disarmed "
+        f"{s['disarm_after_last_setpoint_s']:.3f} s later, wheels 0 {t[wheels] - s['last_setpoint_s']:.3f} s "
+        f"later (drive watchdog); restarted companion streaming at {streaming_t:.2f} s, operator "
+        f"re-entry at {reentry_t:.2f} s, flying again at {t[back]:.2f} s"
     )
-    assert stale_s <= COM_OF_LOSS_T + PERIOD_S + 1e-9  # the 4 ms grid, up to float rounding
-    # between the last setpoint and the safe zeros the plant held the last command, not something new
-    assert np.all(cmds[k:safe] == cmds[k])
+    assert COM_OF_LOSS_T <= s["disarm_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
+    # between the last setpoint and the disarm the plant held the latched command, nothing new
+    assert len(s["held"]) > 0 and np.all(s["held"] == s["held"][0]) and s["held"][0].max() > 100.0
+    assert t[wheels] - s["last_setpoint_s"] <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
+    # the restarted companion streams but does not fly: disarmed, rotors 0 until the operator
+    down = (t >= s["disarm_at_s"]) & (t < reentry_t)
+    assert np.all(d["armed"][down] == 0) and np.all(cmds[down] == 0.0)
+    assert np.sum((t >= streaming_t) & (t < reentry_t)) >= 2.0 / PERIOD_S - 1
+    assert np.all(d["cmd_wl"][down & (t >= t[wheels])] == 0.0)
+    # the operator's re-entry: it flies again, wheels included
+    assert t[back] > reentry_t and d["offboard"][back] == 1
+    assert np.any(d["cmd_wl"][t > t[back]] != 0.0)
     assert np.all(np.isfinite(np.stack([d[c] for c in d.dtype.names], axis=1)[:, :25]))
-    assert not np.isnan(cmds).any() and not np.isnan(d["cmd_wl"]).any() and not np.isnan(d["cmd_wr"]).any()
     assert plant["world"]["non_finite_commands"] == 0
     assert "watchdog expiry latched" in log_b
-    assert b["state"] == "stopped" and b["mission_cycles"] >= 0.97 * 3 * 250
-    assert t[back] > t[safe] and d["offboard"][back] == 1
+    assert b["state"] == "stopped" and b["exit_code"] == 0 and b["mission_cycles"] == 3 * 250 + 1
 
 
 # --- load: a foreign flood -----------------------------------------------------------------
+
+
+def udp_drops(port: int) -> int | None:
+    """Datagrams the kernel dropped at the UDP socket bound to 127.0.0.1:``port`` (its receive
+    buffer was full: the receiver was descheduled), from /proc/net/udp; None if not found."""
+    local = f"0100007F:{port:04X}"
+    try:
+        lines = Path("/proc/net/udp").read_text().splitlines()[1:]
+    except OSError:
+        return None
+    for line in lines:
+        f = line.split()
+        if len(f) > 12 and f[1] == local:
+            return int(f[12])
+    return None
 
 
 class Flooder(threading.Thread):
@@ -610,6 +655,7 @@ class Flooder(threading.Thread):
         )
         self.sent = 0
         self.wall_s = 0.0
+        self.kernel_drops: int | None = None
         self.error: str | None = None
 
     def _frames(self) -> list[bytes]:
@@ -658,21 +704,31 @@ class Flooder(threading.Thread):
         finally:
             self.wall_s = time.monotonic() - t0
             sock.close()
+        time.sleep(0.5)  # the companion drains what is queued; nothing more can be dropped
+        self.kernel_drops = udp_drops(port)
+
+
+#: The flooded mission, s of simulated time: longer than the flood (3.5 s of wall time from the
+#: mission's start) at the lockstep's speed on an idle machine (measured up to 3x real time).
+MISSION_S = 15.0
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(600)
 def test_a_5000_per_s_foreign_flood_is_counted_and_changes_nothing(tmp_path):
     """15,000 valid MAVLink frames from a foreign system (forged ATTITUDE, ARM commands) at
-    5,000/s into the companion's port during a lockstep circle: every one is counted and
-    dropped, the companion never goes stale, the stand-in never fails over, the limits hold.
-    The deadline-miss figure under a flood is a wall-clock number: ``scripts/bench``."""
+    5,000/s into the companion's port during a lockstep circle: every one that reaches the
+    socket is counted and dropped (the ones the kernel drops while the companion is
+    descheduled are counted by the kernel: together they are the flood), the companion never
+    goes stale and flies its whole mission on simulated time without a lockstep timeout, the stand-in
+    never fails over, the limits hold. How fast the companion is under a flood (deadline
+    misses, cycles per wall second) is a wall-clock figure: ``scripts/bench``."""
     flood = Flooder(tmp_path / "companion.log", rate_hz=5000.0, duration_s=3.0, start_after_s=0.5)
     flood.start()
     args = argparse.Namespace(
         realtime=False,
         serial=False,
-        duration=20.0,
+        duration=MISSION_S,
         mission="circle",
         profile="actuator-legacy",
         px4_version="1.13.3",
@@ -689,16 +745,22 @@ def test_a_5000_per_s_foreign_flood_is_counted_and_changes_nothing(tmp_path):
     comp = json.loads((tmp_path / "companion_summary.json").read_text())
     plant = json.loads((tmp_path / "plant_summary.json").read_text())
     foreign = comp["mavlink"]["foreign_source"]
+    flight = np.genfromtxt(tmp_path / "flight.csv", delimiter=",", names=True)
+    mission_t = flight["t_s"][~np.isnan(flight["t_s"])]
     print(
-        f"\nflood: sent {flood.sent} in {flood.wall_s:.2f} s, counted foreign_source {foreign}; "
-        f"stale events {comp['stale_events']}, skipped ATTITUDE {comp['skipped_attitude']}"
+        f"\nflood: sent {flood.sent} in {flood.wall_s:.2f} s, counted foreign_source {foreign}, "
+        f"dropped by the kernel {flood.kernel_drops}; stale events {comp['stale_events']}, "
+        f"skipped ATTITUDE {comp['skipped_attitude']}, mission cycles {comp['mission_cycles']}"
     )
     assert flood.error is None and flood.sent == 15_000
     assert not flood.is_alive(), "the flood outlasted the companion"
-    # UDP: the kernel drops datagrams while the receiver is descheduled on a loaded machine;
-    # the claim is about the ones that arrive (counted, dropped, no effect).
-    assert 0.9 * flood.sent <= foreign <= flood.sent
-    assert comp["stale_events"] == 0 and comp["state"] == "stopped"
+    assert flood.kernel_drops is not None
+    assert foreign <= flood.sent <= foreign + flood.kernel_drops
+    assert comp["stale_events"] == 0 and comp["state"] == "stopped" and comp["exit_code"] == 0
     assert plant["standin"]["failsafes"] == 0  # replies kept going to the autopilot
+    assert s["lockstep_timeouts_in_mission"] == 0
+    # the mission ran to its end on the autopilot's clock, 250 Hz without a gap
+    assert mission_t[0] == 0.0 and mission_t[-1] >= MISSION_S
+    assert np.max(np.diff(mission_t)) <= PERIOD_S + 1e-6
+    assert s["duration_s"] >= MISSION_S
     assert s["roll_limit_kept"] and s["pitch_limit_kept"]
-    assert comp["mission_cycles"] >= 20 * 250

@@ -9,7 +9,7 @@ import threading
 import time
 
 from can_paddles.bus import open_bus
-from can_paddles.driver import PaddleDriver, PaddleDriverConfig
+from can_paddles.protocol import CanSimpleCodec, SetInputVel
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 from mavlink_bridge.profiles import RotorSetpoint, SetpointProfile
 from sitl_plant.odrive.emulated import EmulatedDrivePair
@@ -19,15 +19,25 @@ from sitl_plant.sitl.world import SitlWorld, WorldConfig
 
 
 class ScriptedCompanion(threading.Thread):
-    """Answers ``cycles`` ATTITUDEs (setpoint, then both wheels), sends the wheels once more
-    before the setpoint at cycle ``resend_at`` (as a driver's resend after a stall), then
-    hangs up (closes its CAN connection and its MAVLink link)."""
+    """Answers ``cycles`` ATTITUDEs: both drives' Set_Input_Vel (raw CANSimple frames, so every
+    frame on the bus is one the test accounts for), then the setpoint. The setpoint goes last so
+    that the plant's wait for it covers the wheel frames of the same answer (each channel keeps
+    its order; the plant cannot order a CAN frame against a UDP datagram): the whole answer is
+    in when the wait ends, whatever the threads' timing. At the ATTITUDE ``resend_at`` it sends
+    the previous wheel command again first (as a driver's resend after a stall). Then it hangs
+    up (closes its CAN connection and its MAVLink link)."""
 
-    def __init__(self, port: int, hub: str, cycles: int, resend_at: int) -> None:
+    def __init__(self, port: int, hub: str, cycles: int, resend_at: int, settled_at: int) -> None:
         super().__init__(daemon=True)
         self.port, self.hub, self.cycles, self.resend_at = port, hub, cycles, resend_at
+        self.settled_at = settled_at
         self.answered = 0
         self.error: str | None = None
+
+    @staticmethod
+    def _wheels(bus, codec: CanSimpleCodec, speed_rev_s: float) -> None:
+        for node in (0, 1):
+            bus.send(codec.encode(node, SetInputVel(speed_rev_s)))
 
     def run(self) -> None:
         link = AutopilotLink(
@@ -36,24 +46,22 @@ class ScriptedCompanion(threading.Thread):
             )
         )
         bus = open_bus(f"unixcan:{self.hub}")
-        driver = PaddleDriver(bus, PaddleDriverConfig(resend_period_s=1000.0))
+        codec = CanSimpleCodec()
         try:
             if not link.wait_heartbeat(30.0):
                 self.error = "no heartbeat"
                 return
             link.request_streams()
-            driver.arm()
-            deadline = time.monotonic() + 60.0
+            deadline = time.monotonic() + 60.0  # a dead-plant guard, not a behaviour timer
             while self.answered < self.cycles and time.monotonic() < deadline:
                 link.connection.wait_readable(0.01)
                 link.service()
-                driver.poll()
                 for _ in link.fresh_attitude[-1:]:
                     speed = 0.01 * self.answered
                     if self.answered == self.resend_at:
-                        driver.set_wheel_speeds(speed - 0.01, speed - 0.01)  # the previous command again
+                        self._wheels(bus, codec, speed - 0.01)  # the previous command again
+                    self._wheels(bus, codec, speed)
                     link.send_setpoint(RotorSetpoint((0.1, 0.1, 0.1, 0.1)))
-                    driver.set_wheel_speeds(speed, speed)
                     self.answered += 1
         finally:
             bus.shutdown()  # the hang-up the plant's hub sees
@@ -61,17 +69,24 @@ class ScriptedCompanion(threading.Thread):
 
 
 def test_lockstep_wait_answers_counts_a_resend_and_sees_the_hang_up():
+    """Until both channels have delivered once, the world paces in real time and the
+    script's answers land at wall-clock instants (a late first answer may count as a resend
+    there); from then on each wait takes one whole answer. The claim on the resend is
+    therefore counted from ``settled_at`` answers on, long after both channels engaged."""
     port, hub = free_udp_port(), f"@cdr-test-world-{os.getpid()}-{time.monotonic_ns()}"
     standin = Px4StandIn(Px4StandInConfig(onboard_udp=UdpEndpointConfig(0, port), gcs_udp=None))
     drives = EmulatedDrivePair(open_bus(f"unixcan:{hub},listen=true"))
     world = SitlWorld(WorldConfig(lockstep=True, io_every_steps=4, peer_timeout_s=30.0), standin, drives)
-    companion = ScriptedCompanion(port, hub, cycles=300, resend_at=200)
+    companion = ScriptedCompanion(port, hub, cycles=300, resend_at=200, settled_at=100)
     companion.start()
     t0 = time.monotonic()
+    extra_settled = None
     try:
         while companion.is_alive() or time.monotonic() - t0 < 1.0:
             world.step()
             world.pace()
+            if extra_settled is None and companion.answered >= companion.settled_at:
+                extra_settled = world.counters.extra_wheel_frames
             assert time.monotonic() - t0 < 120.0, "the world stalled"
         for _ in range(200):  # after the hang-up: nothing to wait for, real-time pacing
             world.step()
@@ -82,10 +97,14 @@ def test_lockstep_wait_answers_counts_a_resend_and_sees_the_hang_up():
         standin.close()
         drives.bus.shutdown()
     c = world.counters
-    print(f"\nwaits {c.lockstep_waits}, extra wheel frames {c.extra_wheel_frames}, wall {wall:.1f} s")
+    print(
+        f"\nwaits {c.lockstep_waits}, extra wheel frames {c.extra_wheel_frames} "
+        f"({extra_settled} before {companion.settled_at} answers), wall {wall:.1f} s"
+    )
     assert companion.error is None and companion.answered == 300
     assert c.lockstep_waits >= 300
     assert c.lockstep_timeouts_mavlink == 0 and c.lockstep_timeouts_can == 0  # the hub saw the hang-up
     assert wall < world.config.peer_timeout_s  # not one peer timeout was waited out
-    assert c.extra_wheel_frames == 2  # the one resend, on both sides
+    assert extra_settled is not None
+    assert c.extra_wheel_frames - extra_settled == 2  # the one resend, on both sides
     assert not world._mav_engaged and not world._can_engaged
