@@ -533,6 +533,7 @@ class Px4StandIn:
                 self._status_text(M.MAV_SEVERITY_CRITICAL, answer.text)
             return answer.result
         if p[0] == 0.0:
+            self.counters.disarm_commands += 1
             self.state, answer = cmd.request_disarm(self.state, self.t_s)
             return answer.result
         return int(M.MAV_RESULT_DENIED)

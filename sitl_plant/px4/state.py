@@ -67,6 +67,7 @@ class StandInCounters:
     handler_errors: int = 0  # a handler raised: message dropped
     telemetry_non_finite: int = 0  # steps whose telemetry was not finite: streams skipped
     failsafes: int = 0
+    disarm_commands: int = 0  # COMPONENT_ARM_DISARM with param1 = 0 (any source; also counted above)
 
     def messages_accounted(self) -> int:
         """Messages the handlers disposed of, each counted exactly once by outcome.

@@ -215,6 +215,8 @@ class SitlWorld:
         self._can_after_wait: list[int] | None = None
         self._disarmed_wait = False
         """The last lockstep wait ended because the autopilot was disarmed: pace in real time."""
+        self._disarm_commands_armed = 0
+        """The stand-in's disarm-command count when it was last seen armed."""
         self.stop_requested = False
         self._att_step: int | None = None
         self._answer_pending = [False, False]
@@ -409,6 +411,8 @@ class SitlWorld:
         deadline = t0 + self.config.peer_timeout_s
         self.counters.lockstep_waits += 1
         self._disarmed_wait = False
+        if self.standin.armed:
+            self._disarm_commands_armed = self.standin.counters.disarm_commands
         t_mav = None
         while True:
             mav_ok = self.standin.setpoints_received > mav_before
@@ -426,12 +430,16 @@ class SitlWorld:
             now = time.monotonic()
             if self.stop_requested:
                 break
-            if self.epoch_s is not None and not self.standin.armed:
-                # Disarmed (the companion's safe stop, or a loss action): no setpoint can move
-                # the robot, and a companion waiting for the HEARTBEAT that confirms a disarm
-                # sends none, so waiting would only stall the autopilot's clock. The world then
-                # paces in real time (``pace``), as with nothing to wait for: never faster, so
-                # the companion's view of the autopilot's time keeps its usual pace.
+            if (
+                self.epoch_s is not None
+                and not self.standin.armed
+                and self.standin.counters.disarm_commands > self._disarm_commands_armed
+            ):
+                # Disarmed by a command since the vehicle was last armed (the companion's safe
+                # stop): a companion waiting for the HEARTBEAT that confirms it sends no setpoint,
+                # so waiting would only stall the autopilot's clock. The world then paces in real
+                # time (``pace``), as with nothing to wait for. Disarmed by a loss action instead,
+                # the companion keeps answering every ATTITUDE and the world stays in lockstep.
                 self.counters.waits_ended_disarmed += 1
                 self._disarmed_wait = True
                 break

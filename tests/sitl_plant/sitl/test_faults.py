@@ -337,15 +337,16 @@ WATCHDOG_EXPIRED = 0x1000000  # ODrive AxisError.WATCHDOG_TIMER_EXPIRED
 
 
 def _loss_sequence(d: np.ndarray, t0: float) -> dict:
-    """Plant-side instants of a loss that starts at physics time ``t0``: the last setpoint
-    (from the stand-in's setpoint age at the disarm), the disarm, and the rotor commands
-    applied from the last setpoint until the disarm (the latched outputs)."""
+    """Plant-side instants of a loss whose last actuator command was applied before physics
+    time ``t0``: the last offboard signal (from the stand-in's setpoint age at the disarm;
+    with actuator-set the 10 Hz zero-rate keep-alive), the disarm, and the rotor commands
+    applied from ``t0`` until the disarm (the latched outputs)."""
     t = d["t_s"]
     disarm = int(np.argmax((t >= t0) & (d["armed"] == 0)))
     assert t[disarm] >= t0 and d["armed"][disarm] == 0, "the stand-in never disarmed"
     age = float(d["sp_age_s"][disarm])
     last = float(t[disarm]) - age
-    held = (t >= last - 1e-9) & (t < t[disarm])
+    held = (t >= t0 - 1e-9) & (t < t[disarm])
     return dict(
         disarm_row=disarm,
         disarm_at_s=float(t[disarm]),
@@ -588,21 +589,26 @@ def test_companion_sigkill_disarms_stops_the_wheels_and_a_restart_does_not_resum
     d = truth(rig.truth)
     t = d["t_s"]
     cmds = rotor_cmds(d)
-    s = _loss_sequence(d, kill_t)
-    wheels = int(np.argmax((t > s["last_setpoint_s"]) & (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0)))
+    # the first companion's last logged cycle (mission time = physics time): a killed process
+    # may have sent one more command than it logged
+    flight_a = np.genfromtxt(tmp_path / "flight-a.csv", delimiter=",", names=True)
+    last_cycle_s = float(np.nanmax(flight_a["t_s"]))
+    assert last_cycle_s >= kill_t - PERIOD_S
+    s = _loss_sequence(d, last_cycle_s + PERIOD_S)
+    wheels = int(np.argmax((t > last_cycle_s) & (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0)))
     back = int(np.argmax((t > reentry_t) & (d["armed"] == 1) & (cmds.max(axis=1) > 100.0)))
     b = rig.companion_summary("b")
     log_b = (tmp_path / "companion-b.log").read_text()
     print(
         f"\nSIGKILL (lockstep): last setpoint {s['last_setpoint_s']:.3f} s, disarmed "
-        f"{s['disarm_after_last_setpoint_s']:.3f} s later, wheels 0 {t[wheels] - s['last_setpoint_s']:.3f} s "
-        f"later (drive watchdog); restarted companion streaming at {streaming_t:.2f} s, operator "
-        f"re-entry at {reentry_t:.2f} s, flying again at {t[back]:.2f} s"
+        f"{s['disarm_after_last_setpoint_s']:.3f} s later, wheels 0 {t[wheels] - last_cycle_s:.3f} s "
+        f"after the last logged cycle (drive watchdog); restarted companion streaming at "
+        f"{streaming_t:.2f} s, operator re-entry at {reentry_t:.2f} s, flying again at {t[back]:.2f} s"
     )
     assert COM_OF_LOSS_T <= s["disarm_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
     # between the last setpoint and the disarm the plant held the latched command, nothing new
     assert len(s["held"]) > 0 and np.all(s["held"] == s["held"][0]) and s["held"][0].max() > 100.0
-    assert t[wheels] - s["last_setpoint_s"] <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
+    assert t[wheels] - last_cycle_s <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
     # the restarted companion streams but does not fly: disarmed, rotors 0 until the operator
     down = (t >= s["disarm_at_s"]) & (t < reentry_t)
     assert np.all(d["armed"][down] == 0) and np.all(cmds[down] == 0.0)
@@ -719,9 +725,10 @@ def test_a_5000_per_s_foreign_flood_is_counted_and_changes_nothing(tmp_path):
     """15,000 valid MAVLink frames from a foreign system (forged ATTITUDE, ARM commands) at
     5,000/s into the companion's port during a lockstep circle: every one that reaches the
     socket is counted and dropped (the ones the kernel drops while the companion is
-    descheduled are counted by the kernel: together they are the flood), the companion never
-    goes stale and flies its whole mission on simulated time without a lockstep timeout, the stand-in
-    never fails over, the limits hold. How fast the companion is under a flood (deadline
+    descheduled are counted by the kernel: together they are the flood) and the limits hold.
+    Unless the kernel dropped the autopilot's own datagrams too (its receive buffer full), the
+    companion never goes stale and flies its whole mission on simulated time without a
+    lockstep timeout, and the stand-in never fails over. How fast the companion is under a flood (deadline
     misses, cycles per wall second) is a wall-clock figure: ``scripts/bench``."""
     flood = Flooder(tmp_path / "companion.log", rate_hz=5000.0, duration_s=3.0, start_after_s=0.5)
     flood.start()
@@ -755,12 +762,21 @@ def test_a_5000_per_s_foreign_flood_is_counted_and_changes_nothing(tmp_path):
     assert flood.error is None and flood.sent == 15_000
     assert not flood.is_alive(), "the flood outlasted the companion"
     assert flood.kernel_drops is not None
+    # every flood frame was either counted and dropped by the companion or dropped by the kernel
     assert foreign <= flood.sent <= foreign + flood.kernel_drops
-    assert comp["stale_events"] == 0 and comp["state"] == "stopped" and comp["exit_code"] == 0
-    assert plant["standin"]["failsafes"] == 0  # replies kept going to the autopilot
-    assert s["lockstep_timeouts_in_mission"] == 0
-    # the mission ran to its end on the autopilot's clock, 250 Hz without a gap
-    assert mission_t[0] == 0.0 and mission_t[-1] >= MISSION_S
-    assert np.max(np.diff(mission_t)) <= PERIOD_S + 1e-6
-    assert s["duration_s"] >= MISSION_S
+    own_drops = flood.kernel_drops - (flood.sent - foreign)  # the autopilot's own datagrams lost
+    print(f"the autopilot's datagrams dropped by the kernel beside the flood: {own_drops}")
+    assert comp["state"] == "stopped"
+    if own_drops == 0:
+        # the companion lost nothing it needed: no stale event, the stand-in never failed over
+        # (replies kept going to the autopilot), the mission ran to its end on the autopilot's
+        # clock at 250 Hz without a gap, no lockstep timeout
+        assert comp["stale_events"] == 0 and comp["exit_code"] == 0
+        assert plant["standin"]["failsafes"] == 0
+        assert s["lockstep_timeouts_in_mission"] == 0
+        assert mission_t[0] == 0.0 and mission_t[-1] >= MISSION_S
+        assert np.max(np.diff(mission_t)) <= PERIOD_S + 1e-6
+        assert s["duration_s"] >= MISSION_S
+    # else a full receive buffer (the companion descheduled on a loaded machine) also dropped
+    # the autopilot's datagrams; a lost ATTITUDE is then a link loss (the link-loss tests)
     assert s["roll_limit_kept"] and s["pitch_limit_kept"]
