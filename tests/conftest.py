@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -24,6 +25,16 @@ def pytest_addoption(parser: pytest.Parser) -> None:
         metavar="N",
         help="keep N busy (CPU-bound) processes running during the session",
     )
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Give the session its own base temporary directory. pytest's default one,
+    /tmp/pytest-of-USER/pytest-N, keeps only the newest three sessions of that user and
+    removes older ones when a session starts: on a machine where several suites run under
+    one user, a session that starts would delete the files of a SITL test still running
+    (its truth log, its processes' logs). ``--basetemp`` still wins."""
+    if config.option.basetemp is None and not hasattr(config, "workerinput"):
+        config.option.basetemp = tempfile.mkdtemp(prefix="cdr-pytest-")
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
