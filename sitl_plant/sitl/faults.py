@@ -7,8 +7,10 @@ hits the same point of a lockstep run every time. Kinds:
     the stand-in sends nothing on the companion's endpoints (onboard UDP, serial, TCP) for D s;
     it keeps receiving (setpoints, commands) and runs its failsafe as usual. The GCS link is
     untouched. In lockstep the world paces in real time while the link is silent (nothing to
-    wait for), so the companion's wall-clock attitude timeout and the stand-in's sim-time
-    COM_OF_LOSS_T run on the same clock.
+    wait for), so a companion's wall-clock attitude timeout and the stand-in's sim-time
+    COM_OF_LOSS_T run at the same pace; a companion on the autopilot's clock
+    (``control.clock = "autopilot"``) sees the loss as the gap in time_boot_ms when the link
+    is back, and sends nothing meanwhile (the drives' watchdog stops the wheels).
 ``drive-watchdog@T:SIDE``
     that drive disarms with WATCHDOG_TIMER_EXPIRED, as if its watchdog had run out.
 ``drive-error@T:SIDE:CODE``

@@ -21,8 +21,11 @@ absent for a hardware-in-the-loop bench. It advances in physics steps (1 kHz def
   its resends on the autopilot's time in lockstep. The physics (and the disturbance
   generator) start at the first control instant at which the autopilot is armed and in
   OFFBOARD, with every stream re-phased to that instant, so two runs with the same seed
-  are identical whatever the operator's wall-clock timing before it. Before that the robot
-  sits at its initial pose.
+  are identical whatever the operator's wall-clock timing before it; a companion found one
+  instant behind at that instant is waited for (its answer to that ATTITUDE starts the
+  physics). Before that the robot sits at its initial pose. Disarmed by a command (the
+  companion's safe stop) the world paces in real time; disarmed by a loss action it stays
+  in lockstep.
 
 Actuator mapping: the stand-in's outputs 1-4 (``ActuatorRequest.rotor_cmd_norm``, PX4's
 motor order, see ``vehicle.geometry.PAPER_TO_PX4_MOTOR``) are ω/ω_max;
