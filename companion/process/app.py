@@ -216,7 +216,10 @@ class CompanionApp:
         self._position: PositionSample | None = None
         self._last_att: AttitudeSample | None = None
         self._last_att_wall: float | None = None
-        self._await_reentry = False
+        # A mission starts on an entry into armed OFFBOARD seen by this process: a companion
+        # (re)started while the vehicle is already armed in OFFBOARD (PX4 returns there by
+        # itself once setpoints flow again) streams idle until the operator re-enters.
+        self._await_reentry = True
         self._seen_not_offboard = False
         self._stop_requested = False
         self._exit_code = ExitCode.OK
@@ -332,8 +335,19 @@ class CompanionApp:
             log.error("%s", failure)
             self.safe_stop(failure, ExitCode.RUNTIME_FAILURE)
             return False
-        self._transition(State.STREAMING, "sending idle setpoints")
         self._streaming_t0 = None
+        st = self.link.state if self.link is not None else None
+        if st is not None and st.armed:
+            # Armed before this process sent anything (a restart): PX4 may be in OFFBOARD or in
+            # its offboard failsafe, and returns to OFFBOARD by itself once setpoints flow. As
+            # after a link loss: HOLD first, then idle setpoints and an explicit re-entry.
+            self._lost_in_offboard = True
+            self._hold_requested_ok = False
+            self._hold_request = None
+            self._next_request_s = -math.inf
+            self._transition(State.LINK_LOST, "autopilot armed at start: HOLD before any setpoint")
+            return True
+        self._transition(State.STREAMING, "sending idle setpoints")
         return True
 
     def _wait_autopilot(self) -> str:

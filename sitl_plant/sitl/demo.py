@@ -148,6 +148,24 @@ def _wait_ready(plant: subprocess.Popen[bytes], out: Path, wall_limit_s: float) 
     raise DemoError(f"cdr-plant was not ready within {wall_limit_s:g} s; see {out / 'plant.log'}")
 
 
+#: The dead-process limit before the physics starts, in units of the stall limit.
+SETUP_STALL_FACTOR = 5.0
+
+
+def wait_for_log_line(
+    path: Path, text: str, proc: subprocess.Popen[bytes], limit_s: float, what: str
+) -> None:
+    """Wait until ``text`` is in the log ``path`` of ``proc``; DemoError if ``proc`` exits
+    first or after ``limit_s`` wall seconds (a dead-process guard, not a behaviour timer)."""
+    t0 = time.monotonic()
+    while text not in (path.read_text(errors="replace") if path.exists() else ""):
+        if proc.poll() is not None:
+            raise DemoError(f"{what}: it exited (code {proc.returncode}); see {path}")
+        if time.monotonic() - t0 > limit_s:
+            raise DemoError(f"{what}: not within {limit_s:g} s of wall time; see {path}")
+        time.sleep(0.1)
+
+
 def wait_with_progress(
     proc: subprocess.Popen[bytes],
     progress: Callable[[], float],
@@ -157,7 +175,10 @@ def wait_with_progress(
 ) -> None:
     """Wait for ``proc`` to exit while ``progress()`` (sim time, s) keeps advancing; raise
     DemoError when it has not advanced for ``stall_s`` wall seconds, or when ``peer`` (the
-    process ``proc`` needs) has exited first."""
+    process ``proc`` needs) has exited first. Before the physics starts (``progress()`` < 0:
+    the companion still setting up or arming, each bounded by its own timeouts on the
+    autopilot's clock) the limit is ``SETUP_STALL_FACTOR`` × ``stall_s``: a loaded machine
+    starts Python processes slowly."""
     last, last_change = progress(), time.monotonic()
     while proc.poll() is None:
         time.sleep(0.1)
@@ -168,7 +189,7 @@ def wait_with_progress(
         now_progress = progress()
         if now_progress > last:
             last, last_change = now_progress, time.monotonic()
-        elif time.monotonic() - last_change > stall_s:
+        elif time.monotonic() - last_change > stall_s * (SETUP_STALL_FACTOR if last < 0 else 1.0):
             raise DemoError(
                 f"{what}: simulated time stopped at {max(last, 0.0):.2f} s for {stall_s:g} s of wall time"
             )
@@ -296,6 +317,15 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         if not args.companion_arm:
             from sitl_plant.sitl.operator import OperatorError, run_operator
 
+            # As an operator waits for the companion to report ready: it streams once its
+            # checks passed (a loaded machine starts it slowly); then PX4 accepts the arming.
+            wait_for_log_line(
+                out / "companion.log",
+                "-> streaming",
+                companion,
+                SETUP_STALL_FACTOR * stall_s,
+                "the companion did not start streaming",
+            )
             try:
                 with _stdout_to(out / "operator.log"):  # MAVSDK's native library logs to the console
                     # as patient as the stall limit: the companion streams once its checks passed

@@ -309,6 +309,26 @@ def test_autopilot_leaving_offboard_needs_an_explicit_reentry(rig_factory):
     r.run_until(in_mission)
 
 
+def test_a_companion_started_while_armed_in_offboard_does_not_fly_by_itself(rig_factory):
+    """A restart after a crash: the vehicle is still armed in OFFBOARD (or PX4 returns there
+    as soon as the new process's idle setpoints flow). The new companion
+    commands HOLD before its first setpoint (PX4 would otherwise return to OFFBOARD by itself),
+    streams idle and starts the mission only on the operator's explicit re-entry."""
+    r = rig_factory(["mission.duration_s=30"])
+    r.link.armed, r.link.mode, r.link.intention = True, OFFBOARD, OFFBOARD
+    r.link.last_setpoint_ap = r.link.t_ap
+    assert r.app.setup()
+    assert r.app.state is State.LINK_LOST  # HOLD before any setpoint
+    r.run_until(streaming_for(2.0))
+    assert r.link.armed and r.link.mode == HOLD and r.app.stats.mission_cycles == 0
+    # no setpoint while PX4 could still return to OFFBOARD by itself; idle ones once in HOLD
+    assert r.link.setpoints and all(m == f"armed {HOLD}" for _t, m, _sp in r.link.setpoints)
+    assert all(sp == RotorSetpoint((0.0,) * 4) for _t, _m, sp in r.link.setpoints)
+    assert all(w == (0.0, 0.0) for w in r.drives.wheel_commands)
+    r.link.request_mode(OFFBOARD)  # the operator's explicit re-entry
+    r.run_until(in_mission)
+
+
 def test_stale_position_in_a_position_mission_is_a_link_loss(rig_factory):
     r = rig_factory(["mission.duration_s=30"])
     assert r.app.setup()

@@ -28,7 +28,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 from mavlink_bridge.connection import MavConnection, SourceFilter
 from mavlink_bridge.links import UdpTransport
-from sitl_plant.sitl.demo import lockstep_companion_settings, run_demo
+from sitl_plant.sitl.demo import SETUP_STALL_FACTOR, lockstep_companion_settings, run_demo
 from sitl_plant.sitl.faults import FAULT_BITS, FaultSpecError, parse_fault
 from sitl_plant.sitl.procs import console_command, free_udp_port, physics_time, read_tagged, terminate
 from vehicle.limits import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD
@@ -268,7 +268,8 @@ class Rig:
         while (now := self.physics_time()) < t_s:
             if now > last:
                 last, since = now, time.monotonic()
-            assert time.monotonic() - since < stall_s, f"physics stopped at {now} s (waiting for {t_s} s)"
+            limit = stall_s * (SETUP_STALL_FACTOR if now < 0 else 1.0)  # slow starts on a loaded machine
+            assert time.monotonic() - since < limit, f"physics stopped at {now} s (waiting for {t_s} s)"
             assert self.plant.poll() is None, (self.out / "plant.log").read_text()[-2000:]
             if self.operator is not None:
                 self.operator.service()
@@ -369,6 +370,7 @@ def test_link_loss_disarms_stops_the_wheels_and_needs_the_operator_to_rearm_and_
     rig = Rig(tmp_path, lockstep=True, faults=["mavlink-silence@4:3"], plant_duration_s=40.0)
     try:
         comp = rig.start_companion("a", arm=False, duration_s=30.0)
+        _wait_log(rig, tmp_path / "companion-a.log", "-> streaming")  # as an operator waits for it
         rig.operator_offboard()
         rig.wait_physics(9.0)
         reentry_t = rig.physics_time()
@@ -550,7 +552,7 @@ def test_drive_faults_stop_both_wheels_hold_attitude_and_clear_on_sigusr1(tmp_pa
 # --- companion killed and restarted --------------------------------------------------------
 
 
-def _wait_log(rig: Rig, path: Path, text: str, stall_s: float = 60.0) -> None:
+def _wait_log(rig: Rig, path: Path, text: str, stall_s: float = SETUP_STALL_FACTOR * 60.0) -> None:
     """Wait until ``text`` appears in ``path`` while the plant runs (fail after ``stall_s``
     wall seconds of nothing: a dead-process guard, not a behaviour timer)."""
     since = time.monotonic()
