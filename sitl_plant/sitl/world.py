@@ -334,7 +334,7 @@ class SitlWorld:
         )
         if self.config.lockstep and att_sent:
             self._lockstep_wait(t, *before)
-            if epoch_now and self._behind_at_epoch(req, before[0]):
+            if epoch_now and self._behind_at_epoch(req):
                 # The companion answered the instant before this one only now (a late answer
                 # at the engagement of a channel keeps it one instant behind a world with
                 # nothing to compute): its answer to this ATTITUDE is on its way. Take it, so
@@ -489,18 +489,16 @@ class SitlWorld:
             )
             self._can_after_wait = counts
 
-    def _behind_at_epoch(self, before_wait: ActuatorRequest, mav_before: int) -> bool:
+    def _behind_at_epoch(self, before_wait: ActuatorRequest) -> bool:
         """At the physics epoch: did the wait take the companion's answer to the previous
-        instant? Two setpoints came (both answers), or the set-point in use is still the one
-        from before this instant's ATTITUDE (the companion's first mission command differs
-        from the idle stream it sent while waiting for OFFBOARD). A companion that does not
-        start flying at that instant answers idle too: the world then waits for it up to
+        instant? The set-point in use is still the one from before this instant's ATTITUDE
+        (the companion's first mission command differs from the idle stream it sent while
+        waiting for OFFBOARD). Not judged by the number of setpoints: one answer may hold two
+        (actuator-set's zero-rate keep-alive beside DO_SET_ACTUATOR). A companion that does
+        not start flying at that instant answers idle too: the world then waits for it up to
         ``peer_timeout_s``, as for any silent peer."""
-        assert self.standin is not None
         if not self._mav_engaged:
             return False
-        if self.standin.setpoints_received - mav_before >= 2:
-            return True
         return _setpoint_key(self._request) == _setpoint_key(before_wait)
 
     def _note_answer_delays(self, att_sent: bool) -> None:
