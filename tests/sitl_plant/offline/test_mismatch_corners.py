@@ -20,7 +20,7 @@ from sitl_plant.offline.sim import SensorNoise, run_flight
 from sitl_plant.physics.dynamics import initial_state
 from vehicle.model import RobotParams
 
-pytestmark = [pytest.mark.timeout(180)]
+pytestmark = [pytest.mark.timeout(900)]  # a hang guard: CPU-bound, ~10x slower on a loaded machine
 
 
 def test_plant_params_scale_whole_groups():
