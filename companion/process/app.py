@@ -170,9 +170,11 @@ class LoopStats:
     drive_clear_requests: int = 0
     arm_requests: int = 0
     attitude_rate_hz: float = 0.0
+    """ATTITUDE rate delivered after the request, measured on the autopilot's clock, Hz."""
     mission_cpu_s: float = 0.0
     """This process's CPU time (user + system, s) spent in MISSION."""
-    """ATTITUDE rate delivered after the request, measured on the autopilot's clock, Hz."""
+    mission_start_autopilot_s: float | None = None
+    """The autopilot's time (time_boot_ms, s) of the sample the mission's time counts from."""
     drive_fault_events: list[dict[str, Any]] = field(default_factory=list)
     """The first 50 drive-fault reports: autopilot time, lost sides, error bits."""
     transitions: list[tuple[float, str, str]] = field(default_factory=list)
@@ -709,6 +711,7 @@ class CompanionApp:
         if self.mission is None:
             self.mission = build_mission(self.settings.mission, vs)
             self._mission_t0 = att.time_s
+            self.stats.mission_start_autopilot_s = att.time_s
         self.controller = flight_controller(self.settings)
         self._await_reentry = False
         self._next_status_s = att.time_s - (self._mission_t0 or 0.0)

@@ -48,12 +48,15 @@ def mission_span_s(d: np.ndarray) -> tuple[float, float] | None:
     return float(t[idx[0]]), float(t[idx[-1]])
 
 
-def truth_summary(truth_csv: Path, mission: str = "circle", after_s: float = 20.0) -> dict[str, Any]:
-    """Judge a run from the plant's truth log over the mission, from its first armed OFFBOARD
-    row to its last: tracking error (``after_s`` s into the mission on) and limits (rad,
-    rad/s, m). In lockstep the physics starts at the first; in real time the log also holds
-    the time on the water before it, and either holds the robot in HOLD after the mission
-    until the processes stop: neither is judged."""
+def truth_summary(
+    truth_csv: Path, mission: str = "circle", after_s: float = 20.0, mission_start_s: float | None = None
+) -> dict[str, Any]:
+    """Judge a run from the plant's truth log over the mission, from its start to the last armed
+    OFFBOARD row: tracking error (``after_s`` s into the mission on) and limits (rad, rad/s, m).
+    The start is ``mission_start_s`` (truth-log time, s: the instant the companion's mission time
+    counts from) when given, else the first armed OFFBOARD row. In lockstep the physics starts at
+    that row; in real time the log also holds the time on the water before it, and either holds
+    the robot in HOLD after the mission until the processes stop: neither is judged."""
     d = np.genfromtxt(truth_csv, delimiter=",", names=True)
     if d.size == 0:
         raise RuntimeError(f"{truth_csv}: empty truth log")
@@ -62,7 +65,14 @@ def truth_summary(truth_csv: Path, mission: str = "circle", after_s: float = 20.
     if span is None:
         raise RuntimeError(f"{truth_csv}: the robot was never armed in OFFBOARD (no mission to judge)")
     t0, t1 = span
-    d = d[(d["t_s"] >= t0) & (d["t_s"] <= t1)]
+    if mission_start_s is not None:
+        if not t0 - 1e-6 <= mission_start_s <= t1:
+            raise RuntimeError(
+                f"{truth_csv}: the mission's start {mission_start_s:.3f} s is outside the armed "
+                f"OFFBOARD rows ({t0:.3f}-{t1:.3f} s)"
+            )
+        t0 = mission_start_s
+    d = d[(d["t_s"] >= t0 - 1e-6) & (d["t_s"] <= t1)]
     t = d["t_s"] - t0
     out: dict[str, Any] = {
         "mission_start_s": t0,
@@ -85,6 +95,16 @@ def truth_summary(truth_csv: Path, mission: str = "circle", after_s: float = 20.
         out["max_position_error_after_20s_m"] = float(np.max(err[late])) if late.any() else None
         out["final_position_error_m"] = float(err[-1])
     return out
+
+
+def mission_start_in_truth(plant_summary: dict[str, Any], companion_summary: dict[str, Any]) -> float | None:
+    """The companion's mission start (the autopilot's time of its first mission sample) on the
+    truth log's clock (physics time = the stand-in's time − the plant's epoch), s; None when the
+    companion never started one."""
+    t_ap = companion_summary.get("mission_start_autopilot_s")
+    if t_ap is None:
+        return None
+    return float(t_ap) - float(plant_summary.get("epoch_s") or 0.0)
 
 
 def judge(summary: dict[str, Any]) -> list[str]:
@@ -355,7 +375,9 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         raise DemoError(f"cdr-plant wrote no summary (exit {result['plant_exit']}); see {out / 'plant.log'}")
     plant_summary = json.loads(plant_json.read_text())
     comp_summary = json.loads(companion_json.read_text())
-    summary = truth_summary(truth, args.mission)
+    summary = truth_summary(
+        truth, args.mission, mission_start_s=mission_start_in_truth(plant_summary, comp_summary)
+    )
     cycles = max(comp_summary.get("mission_cycles", 0), 1)
     mav_comp = comp_summary.get("mavlink", {})
     mav_plant = plant_summary.get("mavlink", {})

@@ -20,7 +20,7 @@ from companion.control.position import circle_reference
 from sitl_plant.offline.sim import run_flight
 from sitl_plant.physics.dynamics import initial_state
 from sitl_plant.sitl import demo
-from sitl_plant.sitl.demo import judge, run_demo, truth_summary
+from sitl_plant.sitl.demo import judge, mission_start_in_truth, run_demo, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
@@ -191,6 +191,33 @@ def test_judge_counts_from_the_mission_start(tmp_path):
     never = [(0.004 * k, 0.0, 0.0, 0.0, 0.0, 0.0, 1, 0) for k in range(10)]
     with pytest.raises(RuntimeError, match="never armed in OFFBOARD"):
         truth_summary(_truth(tmp_path / "never.csv", never))
+
+
+def test_judge_counts_from_the_companions_mission_start_when_it_is_later(tmp_path):
+    """In real time PX4's 1 Hz heartbeat tells the companion of OFFBOARD up to a second after
+    the plant's first armed OFFBOARD row; the circle's reference starts at the companion's
+    mission start, so the judge counts from there (judged from the first row, the same flight
+    is off by the distance the circle moves in that second)."""
+    t_on, lag = 2.0, 1.0
+    rows = [(0.004 * k, -2.0, -8.0, 0.0, 0.0, 0.0, 0, 0) for k in range(500)]  # on the water
+    rows += [(t_on + 0.004 * k, -2.0, -8.0, 0.0, 0.0, 0.0, 1, 1) for k in range(250)]  # companion not yet
+    for k in range(6000):
+        ref = circle_reference(0.004 * k)
+        rows.append((t_on + lag + 0.004 * k, ref.x_m, ref.y_m, 0.0, 0.0, 0.1, 1, 1))
+    truth = _truth(tmp_path / "truth.csv", rows)
+    start = mission_start_in_truth({"epoch_s": 0.0}, {"mission_start_autopilot_s": t_on + lag})
+    s = truth_summary(truth, mission_start_s=start)
+    assert s["mission_start_s"] == pytest.approx(t_on + lag)
+    assert s["max_position_error_after_20s_m"] == pytest.approx(0.0, abs=1e-9)
+    assert judge(s) == []
+    assert truth_summary(truth)["max_position_error_after_20s_m"] > 0.1  # from the first row
+    # lockstep: the truth log's clock is the stand-in's less the plant's epoch
+    assert mission_start_in_truth(
+        {"epoch_s": 12.004}, {"mission_start_autopilot_s": 12.004}
+    ) == pytest.approx(0.0)
+    assert mission_start_in_truth({"epoch_s": 12.0}, {}) is None
+    with pytest.raises(RuntimeError, match="outside the armed OFFBOARD rows"):
+        truth_summary(truth, mission_start_s=1.0)
 
 
 def test_demo_prints_pass_or_fail_and_exits_3_when_judged_fail(monkeypatch, capsys, tmp_path):
