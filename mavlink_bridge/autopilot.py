@@ -71,6 +71,9 @@ class AutopilotLinkConfig:
     command_attempts: int = 3
     state_confirm_timeout_s: float = 2.5  # heartbeat must show the state within this
     offboard_keepalive_hz: float = 10.0  # zero-rate SET_ATTITUDE_TARGET with actuator-set
+    keepalive_on_autopilot_time: bool = False
+    """Schedule the keep-alive on the autopilot's time (time_boot_ms of its samples, as in
+    lockstep SITL where the plant is the clock) instead of the link's wall clock."""
     signing: SigningConfig | None = None  # MAVLink 2 signing (None = unsigned link)
 
 
@@ -405,15 +408,20 @@ class AutopilotLink:
             msg = encode_actuator_legacy(mav, self.target, int(elapsed_s * 1e6), setpoint)
         else:
             msg = encode_actuator_set(mav, self.target, setpoint)
-            self._maybe_send_keepalive(elapsed_s)
+            t_ap = self.autopilot_time_s
+            on_ap = self.config.keepalive_on_autopilot_time and t_ap is not None
+            self._maybe_send_keepalive(t_ap if on_ap and t_ap is not None else elapsed_s)
         self.connection.send(msg)
         self.setpoints.sent += 1
         return True
 
     def _maybe_send_keepalive(self, elapsed_s: float) -> None:
-        if elapsed_s < self._next_keepalive_s:
+        """Send the keep-alive when ``elapsed_s`` (s, on the schedule's clock) reaches its time;
+        a clock that went back (an autopilot reboot) restarts the schedule."""
+        period_s = 1.0 / self.config.offboard_keepalive_hz
+        if elapsed_s < self._next_keepalive_s and self._next_keepalive_s - elapsed_s <= period_s:
             return
-        self._next_keepalive_s = elapsed_s + 1.0 / self.config.offboard_keepalive_hz
+        self._next_keepalive_s = elapsed_s + period_s
         self.connection.send(
             encode_rates(
                 self.connection.mav, self.target, int(elapsed_s * 1000), RateSetpoint(0.0, 0.0, 0.0, 0.0)

@@ -319,3 +319,40 @@ def test_statustext_is_kept_for_refusal_reasons_and_acks_reach_requests():
     link.service()
     assert list(link.status_texts) == [text.decode()[:50]]  # STATUSTEXT carries 50 characters
     assert req.done and req.result == M.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+class _SentLog:
+    """A connection that keeps what is sent (the link's encoders need a real ``mav``)."""
+
+    def __init__(self) -> None:
+        self.mav = M.MAVLink(None, 1, 191)
+        self.sent: list[M.MAVLink_message] = []
+
+    def send(self, msg: M.MAVLink_message) -> None:
+        self.sent.append(msg)
+
+    def close(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("on_autopilot_time", [True, False])
+def test_actuator_set_keepalive_runs_on_the_configured_clock(on_autopilot_time):
+    """1 s of the autopilot's time at 250 Hz while the wall clock stands still (a lockstep plant
+    far faster than real time): on the autopilot's time the keep-alive goes out at its 10 Hz;
+    on the wall clock only once, so a fast lockstep would starve PX4's offboard watch."""
+    conn = _SentLog()
+    config = AutopilotLinkConfig(
+        link="udpin://127.0.0.1:0",
+        profile=SetpointProfile.ACTUATOR_SET,
+        keepalive_on_autopilot_time=on_autopilot_time,
+    )
+    link = AutopilotLink(config, connection=conn, clock=lambda: 100.0)  # type: ignore[arg-type]
+    for k in range(250):
+        link.autopilot_time_s = 50.0 + 0.004 * k
+        assert link.send_setpoint(RotorSetpoint((0.1, 0.1, 0.1, 0.1)))
+    assert link.setpoints.sent == 250
+    assert link.setpoints.keepalives_sent == (10 if on_autopilot_time else 1)
+    # an autopilot reboot (its time starts again) restarts the schedule instead of stopping it
+    link.autopilot_time_s = 0.5
+    link.send_setpoint(RotorSetpoint((0.1, 0.1, 0.1, 0.1)))
+    assert link.setpoints.keepalives_sent == (11 if on_autopilot_time else 1)
