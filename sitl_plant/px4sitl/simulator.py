@@ -273,6 +273,18 @@ def airframe_params(params: RobotParams, actuator_set: bool = False) -> dict[str
     return out
 
 
+#: EKF2_GPS_DELAY for this simulator, ms. Its HIL_GPS carries the true state of the sensor step
+#: it is sent at (no receiver latency); PX4 ≥ 1.15 sets this value for simulator_mavlink in its
+#: own ``etc/init.d-posix/px4-rc.simulator``. PX4 1.14 leaves the 110 ms default of a hardware
+#: receiver, so EKF2 fuses each fix 100 ms too early and its position leads the truth.
+SIM_GPS_DELAY_MS = 10.0
+
+
+def estimator_params() -> dict[str, int | float]:
+    """PX4 parameters that tell EKF2 what this simulator's sensors are (on every PX4 version)."""
+    return {"EKF2_GPS_DELAY": SIM_GPS_DELAY_MS}
+
+
 # --- the companion relay ---------------------------------------------------------------------
 
 

@@ -8,7 +8,8 @@ companion's answer to each ATTITUDE), and ``cdr-companion``.
 
 Sequence (the demo on PX4's GCS link, UDP 18570 + i, sets PX4 up; the companion flies):
 
-1. the airframe: our rotor geometry (CA_ROTOR*) on PX4's control allocation;
+1. the airframe: our rotor geometry (CA_ROTOR*) on PX4's control allocation, and EKF2_GPS_DELAY
+   for this simulator's GPS (``estimator_params``);
 2. the pre-flight check of the profile (``companion.process.preflight``), ``apply`` on the
    disarmed vehicle, the check again (the run stops if it still fails);
 3. the companion starts and streams its idle setpoints;
@@ -44,7 +45,7 @@ from mavlink_bridge.params import ParamClient, ParamError
 from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build
-from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params
+from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
 from sitl_plant.sitl.demo import truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 from sitl_plant.sitl.procs import console_command, free_udp_port, read_tagged, terminate
@@ -319,7 +320,8 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         if not gcs.wait_heartbeat(60.0):
             raise RuntimeError(f"no HEARTBEAT from PX4 on UDP {px4.ports.gcs_px4}; see {px4.log_path}")
         client = ParamClient(gcs)
-        for name, value in airframe_params(RobotParams(), profile is SetpointProfile.ACTUATOR_SET).items():
+        airframe = airframe_params(RobotParams(), profile is SetpointProfile.ACTUATOR_SET)
+        for name, value in {**airframe, **estimator_params()}.items():
             try:
                 client.set(name, value)
             except ParamError as e:

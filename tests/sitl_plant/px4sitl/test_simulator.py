@@ -26,6 +26,7 @@ from sitl_plant.px4sitl.simulator import (
     HilSimulator,
     SimulatorThread,
     airframe_params,
+    estimator_params,
     is_setpoint,
     isa_pressure_hpa,
     local_to_geodetic,
@@ -130,6 +131,23 @@ def test_sensor_rates_must_divide_the_physics() -> None:
 
 
 BUILDS = {b.version: b for b in list_builds()}
+
+
+@pytest.mark.parametrize("version", ["v1.14.3", "v1.15.2"])
+def test_ekf2_gps_delay_for_this_simulator_is_what_px4_1_15_sets_for_simulator_mavlink(version: str) -> None:
+    """PX4 1.15's ``etc/init.d-posix/px4-rc.simulator`` sets EKF2_GPS_DELAY for simulator_mavlink
+    (whose simulators send GPS with no receiver latency); 1.14's does not, and leaves EKF2 on the
+    110 ms of a hardware receiver, so the demo sets the 1.15 value on every version."""
+    if version not in BUILDS:
+        pytest.skip(f"no PX4 {version} SITL build ({ENV_VAR} unset or without it)")
+    rc = (BUILDS[version].etc / "init.d-posix" / "px4-rc.simulator").read_text()
+    found = [
+        ln.split()[-1] for ln in rc.splitlines() if ln.strip().startswith("param set-default EKF2_GPS_DELAY")
+    ]
+    if version == "v1.15.2":
+        assert [float(v) for v in found] == [estimator_params()["EKF2_GPS_DELAY"]]
+    else:
+        assert found == []  # 1.14 keeps the hardware default: the demo has to set it
 
 
 @pytest.mark.skipif(
