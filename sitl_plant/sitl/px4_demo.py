@@ -46,7 +46,7 @@ from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
-from sitl_plant.sitl.demo import truth_summary
+from sitl_plant.sitl.demo import judge, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 from sitl_plant.sitl.procs import console_command, free_udp_port, read_tagged, terminate
 from vehicle.model import RobotParams
@@ -525,16 +525,14 @@ def main(argv: list[str] | None = None) -> int:
         for ln in summary.get("px4_log", []):
             print(f"    {ln}")
     print(f"  (lockstep, profile {summary['profile']}, wall {summary['wall_time_s']:.1f} s, logs in {a.out})")
+    failed = judge(summary)
     err = summary.get("max_position_error_after_20s_m")
-    ok = (
-        err is not None
-        and math.isfinite(err)
-        and err <= 0.1
-        and summary["roll_limit_kept"]
-        and summary["pitch_limit_kept"]
-        and summary["yaw_rate_limit_kept"]
-    )
-    return 0 if ok else 3
+    if err is None or not math.isfinite(err):
+        failed.insert(0, "no position error after 20 s (the mission was shorter)")
+    if summary.get("stopped_early"):
+        failed.insert(0, f"stopped early: {summary['stopped_early']}")
+    print("sitl-demo: PASS" if not failed else "sitl-demo: FAIL (" + "; ".join(failed) + ")")
+    return 0 if not failed else 3
 
 
 if __name__ == "__main__":
