@@ -32,6 +32,7 @@ from sitl_plant.physics.dynamics import (
     ned_velocity,
 )
 from sitl_plant.physics.siso import SisoChannel
+from sitl_plant.px4.rate_control import LowPassFilter2p
 from vehicle.model import RobotParams
 
 
@@ -102,34 +103,6 @@ class Latency:
         return round(seconds * physics_hz)
 
 
-class LowPass2p:
-    """PX4's second-order Butterworth low-pass (``math::LowPassFilter2p``, bilinear transform).
-
-    ``sample_hz`` the rate ``apply`` is called at, ``cutoff_hz`` the −3 dB frequency. Starts at
-    its first sample (PX4's ``reset``)."""
-
-    def __init__(self, sample_hz: float, cutoff_hz: float) -> None:
-        if not 0.0 < cutoff_hz < 0.5 * sample_hz:
-            raise ValueError(f"cutoff {cutoff_hz} Hz must be in (0, {0.5 * sample_hz}) Hz")
-        ohm = math.tan(math.pi * cutoff_hz / sample_hz)
-        c = 1.0 + 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm
-        self.b0 = ohm * ohm / c
-        self.b1 = 2.0 * self.b0
-        self.b2 = self.b0
-        self.a1 = 2.0 * (ohm * ohm - 1.0) / c
-        self.a2 = (1.0 - 2.0 * math.cos(math.pi / 4.0) * ohm + ohm * ohm) / c
-        self._d1: float | None = None
-        self._d2 = 0.0
-
-    def apply(self, x: float) -> float:
-        if self._d1 is None:
-            self._d1 = self._d2 = x / (self.b0 + self.b1 + self.b2)
-        d0 = x - self._d1 * self.a1 - self._d2 * self.a2
-        y = d0 * self.b0 + self._d1 * self.b1 + self._d2 * self.b2
-        self._d2, self._d1 = self._d1, d0
-        return y
-
-
 class _Delayed:
     """What a delayed controller sees: the plant's measured state ``n`` physics steps old (rates
     low-passed), and its commands applied ``n`` physics steps after they were issued."""
@@ -140,7 +113,8 @@ class _Delayed:
         self.wheel_steps = latency.steps(latency.wheel_delay_s, hz)
         self.rotor_steps = latency.steps(latency.rotor_delay_s, hz)
         f = latency.rate_lowpass_hz
-        self.filters = [LowPass2p(hz, f) for _ in range(3)] if f > 0.0 else None
+        self.filters = [LowPassFilter2p(hz, f) for _ in range(3)] if f > 0.0 else None
+        self._filtering = False  # PX4's filter starts at its first sample (``reset``)
         self.history: deque[VehicleState] = deque(maxlen=self.meas_steps + 1)
         self.rotor_queue: deque[tuple[int, tuple[float, ...]]] = deque()
         self.wheel_queue: deque[tuple[int, tuple[float, ...]]] = deque()
@@ -151,10 +125,11 @@ class _Delayed:
         """Record the plant state of this physics step (call once per step, before stepping)."""
         vs = vehicle_state(s)
         if self.filters is not None:
-            fp, fq, fr = self.filters
-            vs = vs._replace(
-                p_rad_s=fp.apply(vs.p_rad_s), q_rad_s=fq.apply(vs.q_rad_s), r_rad_s=fr.apply(vs.r_rad_s)
+            fp, fq, fr = (
+                (f.apply for f in self.filters) if self._filtering else (f.reset for f in self.filters)
             )
+            self._filtering = True
+            vs = vs._replace(p_rad_s=fp(vs.p_rad_s), q_rad_s=fq(vs.q_rad_s), r_rad_s=fr(vs.r_rad_s))
         self.history.append(vs)
 
     def measured(self) -> VehicleState:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from companion.control.prediction import RatePredictorParams, YawRatePredictor, butterworth2_group_delay_s
-from sitl_plant.offline.sim import LowPass2p
+from sitl_plant.px4.rate_control import LowPassFilter2p
 
 M33 = 0.133
 TAU_W = 0.05
@@ -94,7 +94,7 @@ def test_a_variable_period_is_integrated_over_its_real_length() -> None:
 def test_group_delay_matches_px4s_gyro_filter() -> None:
     """√2/(2π f_c) is the low-frequency group delay of PX4's LowPassFilter2p (here at 1 kHz)."""
     fs, fc, f = 1000.0, 40.0, 5.0
-    lp = LowPass2p(fs, fc)
+    lp = LowPassFilter2p(fs, fc)
     t = np.arange(0, 4.0, 1.0 / fs)
     y = np.array([lp.apply(math.sin(2 * math.pi * f * ti)) for ti in t])
     keep = t > 1.0
