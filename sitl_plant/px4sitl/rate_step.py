@@ -34,7 +34,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_plant.physics.dynamics import WaterSurfacePlant, initial_state
 from sitl_plant.px4.outputs import RateLoop
 from sitl_plant.px4.params import ParamStore, ParamValue, default_specs
-from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlBuild
+from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlBuild, gcs_link
 from sitl_plant.px4sitl.simulator import HilConfig, HilSimulator, airframe_params
 from vehicle.geometry import PAPER_TO_PX4_MOTOR
 from vehicle.model import RobotParams
@@ -263,7 +263,6 @@ def px4_steps(
 ) -> dict[str, StepTrace]:
     """The schedule on real PX4 ``build`` (instance ``instance``) flying the plant. Raises
     ``RuntimeError`` with PX4's log tail when PX4 does not come up, arm or finish."""
-    from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
     from mavlink_bridge.params import ParamClient
     from mavlink_bridge.px4_modes import OFFBOARD
 
@@ -277,14 +276,7 @@ def px4_steps(
     driver.start()
     try:
         with px4:
-            link = AutopilotLink(
-                AutopilotLinkConfig(
-                    link=f"udpout://127.0.0.1:{px4.ports.gcs_px4}",
-                    own_sysid=255,
-                    own_compid=190,
-                    autopilot_sysid=px4.ports.mav_sys_id,
-                )
-            )
+            link = gcs_link(px4)
             try:
                 if not link.wait_heartbeat(60.0):
                     raise RuntimeError("no HEARTBEAT from PX4: " + px4.log_text()[-800:])

@@ -27,6 +27,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
+
 #: Environment variable naming a build or a folder of version builds.
 ENV_VAR = "PX4_SITL_DIR"
 DEFAULT_VERSION = "v1.15.2"
@@ -290,3 +292,19 @@ class Px4Sitl:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+GCS_SYSID = 255
+GCS_COMPID = 190
+
+
+def gcs_link(px4: Px4Sitl) -> AutopilotLink:
+    """An operator's MAVLink link to PX4's GCS port (PX4 answers the address it hears from)."""
+    return AutopilotLink(
+        AutopilotLinkConfig(
+            link=f"udpout://127.0.0.1:{px4.ports.gcs_px4}",
+            own_sysid=GCS_SYSID,
+            own_compid=GCS_COMPID,
+            autopilot_sysid=px4.ports.mav_sys_id,
+        )
+    )

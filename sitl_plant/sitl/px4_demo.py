@@ -40,36 +40,22 @@ import numpy as np
 
 from companion.control.position import circle_reference
 from companion.process import preflight
-from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
+from mavlink_bridge.autopilot import AutopilotLink
 from mavlink_bridge.params import ParamClient, ParamError
 from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
-from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build
+from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build, gcs_link
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
 from sitl_plant.sitl.demo import judge, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 from sitl_plant.sitl.procs import console_command, free_udp_port, read_tagged, terminate
 from vehicle.model import RobotParams
 
-GCS_SYSID = 255
-GCS_COMPID = 190
 LOCKSTEP_REFUSAL = "not supported with lockstep enabled"
 #: PX4 time the demo leaves PX4 disarmed after setting the airframe (two allocator polls), s.
 ALLOCATOR_SETTLE_S = 2.5
 STALL_S = 60.0
 """Wall time PX4's own clock may stand still before the demo gives up, s."""
-
-
-def gcs_link(px4: Px4Sitl) -> AutopilotLink:
-    """An operator's MAVLink link to PX4's GCS port (PX4 answers the address it hears from)."""
-    return AutopilotLink(
-        AutopilotLinkConfig(
-            link=f"udpout://127.0.0.1:{px4.ports.gcs_px4}",
-            own_sysid=GCS_SYSID,
-            own_compid=GCS_COMPID,
-            autopilot_sysid=px4.ports.mav_sys_id,
-        )
-    )
 
 
 def set_ekf_origin(

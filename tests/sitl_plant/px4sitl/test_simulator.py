@@ -15,7 +15,7 @@ from companion.control.allocation import ActuatorSpeeds, wrench_from_speeds
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 from mavlink_bridge.params import ParamClient
 from sitl_plant.physics.dynamics import derivative, initial_state
-from sitl_plant.px4sitl.runner import ENV_VAR, Px4Sitl, list_builds
+from sitl_plant.px4sitl.runner import ENV_VAR, Px4Sitl, gcs_link, list_builds
 from sitl_plant.px4sitl.simulator import (
     ACCEL_BITS,
     BARO_BITS,
@@ -161,14 +161,7 @@ def test_px4_1_15_settles_on_the_plant_and_its_actuator_set_outputs_drive_the_ro
     sim.listen()
     px4 = Px4Sitl(BUILDS["v1.15.2"], tmp_path / "px4", model="none_iris", instance=instance)
     with SimulatorThread(sim) as th, px4:
-        link = AutopilotLink(
-            AutopilotLinkConfig(
-                link=f"udpout://127.0.0.1:{px4.ports.gcs_px4}",
-                own_sysid=255,
-                own_compid=190,
-                autopilot_sysid=px4.ports.mav_sys_id,
-            )
-        )
+        link = gcs_link(px4)
         try:
             assert link.wait_heartbeat(60.0), px4.log_text()[-1500:]
             client = ParamClient(link)
