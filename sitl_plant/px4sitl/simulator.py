@@ -150,8 +150,11 @@ class HilConfig:
     """Outputs 1–4 carry the Offboard Actuator Set functions (−1..1), not motor functions (0..1)."""
     actuator_timeout_s: float = 0.1
     """Wall time to wait for an armed PX4's HIL_ACTUATOR_CONTROLS of a step before going on."""
-    companion_timeout_s: float = 0.5
-    """Wall time to wait for the companion's setpoint after an ATTITUDE before going on."""
+    companion_timeout_s: float = 5.0
+    """Wall time to wait for the companion's setpoint after an ATTITUDE before going on: only
+    a companion that has stopped answering (it ended, or died) reaches it, once, as the channel
+    is not waited for again until it delivers; a loaded machine must not (at 0.5 s one did, at
+    load average 22 on 2 cores, and PX4's clock ran on without the companion's answer)."""
     pace_real_time_factor: float = 1.0
     """Once the companion is heard on the relay but sends no setpoints yet (it requests and
     measures its streams), PX4's clock runs at most this many times the wall clock: unpaced,

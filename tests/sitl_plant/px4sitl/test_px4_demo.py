@@ -3,8 +3,9 @@ stand-in demo is (error after 20 s ≤ 0.1 m; roll ±0.209 rad, pitch −0.262�
 |r| ≤ 0.3 rad/s, from the plant's truth on the companion's mission clock).
 
 Needs ``PX4_SITL_DIR`` (skipped with the reason otherwise). Each case runs the demo once (a
-60 s mission: 1.5–3.5 min wall on a loaded 2-core machine) and the tests read its summary.
-Instances 12 and 13 (ports offset by them; 12–14 are reserved for these and the rate-step test).
+60 s mission: 1.5–3.5 min wall on a loaded 2-core machine) and the tests read its summary. The
+two profiles of a version fly at the same time, on instances 12 and 13 (ports offset by them;
+14 is the rate-step test's): lockstep makes each run's outcome independent of the other's load.
 """
 
 from __future__ import annotations
@@ -23,15 +24,10 @@ BUILDS = {b.version for b in list_builds()}
 DEMO_TIMEOUT_S = 900.0
 
 
-#: The yaw limit is broken on real PX4 in every run measured (max |r| 0.33–1.44 rad/s): PX4
-#: low-passes its gyro (IMU_GYRO_CUTOFF 40 Hz, ≈ 4–6 ms of delay) and the companion's AISMBC yaw
-#: law on the paddle wheels tolerates less than about 3 ms of measurement delay (docs/px4.md §6).
-#: The yaw law is being reworked in companion/control; this marker flips when that lands.
-def run_demo(version: str, profile: str, instance: int, out: Path) -> tuple[int, dict[str, Any], str]:
-    """The demo as a user runs it (no experiment options); (exit code, summary, stdout)."""
+def start_demo(version: str, profile: str, instance: int, out: Path) -> subprocess.Popen[str]:
+    """Start the demo as a user runs it (no experiment options)."""
     if version not in BUILDS:
         pytest.skip(f"no PX4 {version} SITL build ({ENV_VAR} unset or without it)")
-    summary = out / "summary.json"
     cmd = [
         sys.executable,
         "-m",
@@ -46,30 +42,72 @@ def run_demo(version: str, profile: str, instance: int, out: Path) -> tuple[int,
         "--out",
         str(out),
         "--summary-json",
-        str(summary),
+        str(out / "summary.json"),
     ]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=DEMO_TIMEOUT_S, check=False)
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def finish_demo(proc: subprocess.Popen[str], out: Path) -> tuple[int, dict[str, Any], str]:
+    """(exit code, summary, output) of a started demo."""
+    try:
+        text, _ = proc.communicate(timeout=DEMO_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        text, _ = proc.communicate()
+    summary = out / "summary.json"
     data = json.loads(summary.read_text()) if summary.exists() else {}
-    return proc.returncode, data, proc.stdout + proc.stderr
+    return proc.returncode, data, text
 
 
-def flown(version: str, profile: str, instance: int, tmp: Path) -> dict[str, Any]:
-    code, summary, text = run_demo(version, profile, instance, tmp)
-    assert summary.get("flown"), f"exit {code}:\n{text[-3000:]}"
-    return summary
+def run_demo(version: str, profile: str, instance: int, out: Path) -> tuple[int, dict[str, Any], str]:
+    return finish_demo(start_demo(version, profile, instance, out), out)
+
+
+def fly_both_profiles(version: str, tmp: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """actuator-set (instance 12) and rates (13) on ``version``, flown at the same time."""
+    runs = {}
+    for profile, instance in (("actuator-set", 12), ("rates", 13)):
+        out = tmp.mktemp(f"demo-{profile}-{version}")
+        runs[profile] = (start_demo(version, profile, instance, out), out)
+    summaries = {}
+    for profile, (proc, out) in runs.items():
+        code, summary, text = finish_demo(proc, out)
+        assert summary.get("flown"), f"{profile} on {version}: exit {code}:\n{text[-3000:]}"
+        summaries[profile] = summary
+    return summaries
 
 
 @pytest.fixture(scope="module")
-def actuator_set_1_15(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return flown("v1.15.2", "actuator-set", 12, tmp_path_factory.mktemp("demo-as-1152"))
+def flights_1_15(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    return fly_both_profiles("v1.15.2", tmp_path_factory)
 
 
 @pytest.fixture(scope="module")
-def rates_1_15(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    return flown("v1.15.2", "rates", 13, tmp_path_factory.mktemp("demo-rates-1152"))
+def flights_1_14(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    return fly_both_profiles("v1.14.3", tmp_path_factory)
 
 
-CASES = ["actuator_set_1_15", "rates_1_15"]
+@pytest.fixture
+def actuator_set_1_15(flights_1_15: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    return flights_1_15["actuator-set"]
+
+
+@pytest.fixture
+def rates_1_15(flights_1_15: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    return flights_1_15["rates"]
+
+
+@pytest.fixture
+def actuator_set_1_14(flights_1_14: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    return flights_1_14["actuator-set"]
+
+
+@pytest.fixture
+def rates_1_14(flights_1_14: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    return flights_1_14["rates"]
+
+
+CASES = ["actuator_set_1_15", "rates_1_15", "actuator_set_1_14", "rates_1_14"]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
 
 
