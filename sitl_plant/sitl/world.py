@@ -235,6 +235,7 @@ class SitlWorld:
         self._mav_engaged = False
         self._can_engaged = False
         self._can_after_wait: list[int] | None = None
+        self._can_at_last_instant: list[int] | None = None
         self._disarmed_wait = False
         """The last lockstep wait ended because the autopilot was disarmed: pace in real time."""
         self._disarm_commands_armed = 0
@@ -341,6 +342,16 @@ class SitlWorld:
                 self.drives.step(t)
             # Counts before the ATTITUDE goes out: a fast companion may answer before we look.
             before = (self.standin.setpoints_received, self._can_counts())
+            if epoch_now and self.config.lockstep:
+                # PX4 entered OFFBOARD, so the companion streams setpoints (in lockstep one per
+                # ATTITUDE), and wheel commands too if each drive got one since the last instant:
+                # wait for both from this ATTITUDE on, so the physics starts with the companion's
+                # answer to it rather than with whatever a not yet engaged channel held.
+                self._mav_engaged = True
+                last = self._can_at_last_instant
+                if last is not None and all(a > b for a, b in zip(before[1], last, strict=False)):
+                    self._can_engaged = True
+            self._can_at_last_instant = before[1]
             if self.config.lockstep and self._can_after_wait is not None and self._can_engaged:
                 # Frames that came between the end of the last wait and this ATTITUDE: resends.
                 self.counters.extra_wheel_frames += sum(

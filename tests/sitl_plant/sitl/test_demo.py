@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.control.flight import FlightConfig, FlightController
 from companion.control.position import circle_reference
+from companion.process.settings import flight_controller, load_settings
 from sitl_plant.offline.sim import run_flight
 from sitl_plant.physics.dynamics import initial_state
 from sitl_plant.sitl import demo
@@ -107,7 +107,9 @@ def test_lockstep_sitl_agrees_with_the_offline_simulation(tmp_path):
     """Same mission, seed and plant in and out of process; position traces within 1 cm.
 
     The companion asks for LOCAL_POSITION_NED at the control rate here, as the offline loop
-    sees the position every cycle (at the default 50 Hz the traces differ by a few cm)."""
+    sees the position every cycle (at the default 50 Hz the traces differ by a few cm). The
+    offline loop runs the companion's own controller, built from its default settings (the
+    yaw-rate prediction on; the paper's law alone ends 4-5 cm away on this circle)."""
     duration = 12.0
     run_demo(
         demo_args(
@@ -117,7 +119,7 @@ def test_lockstep_sitl_agrees_with_the_offline_simulation(tmp_path):
         )
     )
     d = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
-    fc = FlightController(FlightConfig())
+    fc = flight_controller(load_settings())
     x0 = initial_state(-2.0, -8.0, circle_reference(0.0).yaw_rad)
     tr = run_flight(fc, circle_reference, duration, disturbance=CIRCLE_DISTURBANCE, x0=x0, seed=0)
     n = min(len(d), len(tr.t))
