@@ -87,27 +87,22 @@ def flights_1_14(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str
     return fly_both_profiles("v1.14.3", tmp_path_factory)
 
 
-@pytest.fixture
-def actuator_set_1_15(flights_1_15: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    return flights_1_15["actuator-set"]
+#: case -> (the module fixture that flies its version, profile)
+FLIGHTS = {
+    "actuator_set_1_15": ("flights_1_15", "actuator-set"),
+    "rates_1_15": ("flights_1_15", "rates"),
+    "actuator_set_1_14": ("flights_1_14", "actuator-set"),
+    "rates_1_14": ("flights_1_14", "rates"),
+}
+CASES = list(FLIGHTS)
 
 
-@pytest.fixture
-def rates_1_15(flights_1_15: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    return flights_1_15["rates"]
+def flight(case: str, request: pytest.FixtureRequest) -> dict[str, Any]:
+    """The summary of one case's flight (its version's two flights run once per module)."""
+    flights, profile = FLIGHTS[case]
+    summaries: dict[str, dict[str, Any]] = request.getfixturevalue(flights)
+    return summaries[profile]
 
-
-@pytest.fixture
-def actuator_set_1_14(flights_1_14: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    return flights_1_14["actuator-set"]
-
-
-@pytest.fixture
-def rates_1_14(flights_1_14: dict[str, dict[str, Any]]) -> dict[str, Any]:
-    return flights_1_14["rates"]
-
-
-CASES = ["actuator_set_1_15", "rates_1_15", "actuator_set_1_14", "rates_1_14"]
 
 #: PX4 v1.15.2 with the rates profile: in the approach PX4's estimate under-reads the roll the
 #: companion holds inside its limit (0.190 rad estimated, 0.215 true in one run), and the run
@@ -126,27 +121,30 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
 def test_px4_demo_tracks_the_circle_within_a_decimetre_after_20_s(
     case: str, request: pytest.FixtureRequest
 ) -> None:
-    s = request.getfixturevalue(case)
+    s = flight(case, request)
     assert s["stopped_early"] is None
     assert s["max_position_error_after_20s_m"] <= 0.1
 
 
 @pytest.mark.parametrize("case", CASES_MARKED)
 def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, request: pytest.FixtureRequest) -> None:
-    s = request.getfixturevalue(case)
+    s = flight(case, request)
     assert s["roll_limit_kept"], s["max_abs_roll_rad"]
     assert s["pitch_limit_kept"]
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_keeps_the_yaw_rate_limit(case: str, request: pytest.FixtureRequest) -> None:
-    s = request.getfixturevalue(case)
+    s = flight(case, request)
     assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s"
 
 
-def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(rates_1_15: dict[str, Any]) -> None:
+def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(
+    flights_1_15: dict[str, dict[str, Any]],
+) -> None:
     """The rates profile's pre-flight apply sets PX4's roll/pitch K and I for our inertia and
     turns PX4's yaw-rate loop off the rotors; the check passes after it."""
+    rates_1_15 = flights_1_15["rates"]
     applied = " ".join(rates_1_15["preflight_apply"])
     for item in (
         "set MC_ROLLRATE_K 3.43",
