@@ -59,7 +59,7 @@ from companion.control.measurement import vehicle_state
 from companion.control.position import PositionReference
 from companion.process.actuation import Actuation
 from companion.process.flightlog import FlightLog, flight_row
-from companion.process.missions import Mission, build_mission
+from companion.process.missions import Mission, Target, build_mission, spinup_target
 from companion.process.settings import Settings, flight_controller
 from mavlink_bridge.autopilot import AutopilotState, CommandOutcome
 from mavlink_bridge.commands import CommandRequest, result_name
@@ -175,6 +175,9 @@ class LoopStats:
     """This process's CPU time (user + system, s) spent in MISSION."""
     mission_start_autopilot_s: float | None = None
     """The autopilot's time (time_boot_ms, s) of the sample the mission's time counts from."""
+    spinup_start_autopilot_s: float | None = None
+    """The autopilot's time (s) the spin-up before the mission began (= the mission start
+    when ``mission.spinup_s`` is 0)."""
     drive_fault_events: list[dict[str, Any]] = field(default_factory=list)
     """The first 50 drive-fault reports: autopilot time, lost sides, error bits."""
     transitions: list[tuple[float, str, str]] = field(default_factory=list)
@@ -217,6 +220,7 @@ class CompanionApp:
         self.controller = flight_controller(settings)
         self.mission: Mission | None = None
         self._mission_t0: float | None = None
+        self._spinup_target: Target | None = None
         self._position: PositionSample | None = None
         self._last_att: AttitudeSample | None = None
         self._last_att_wall: float | None = None
@@ -710,17 +714,22 @@ class CompanionApp:
     def _start_mission(self, att: AttitudeSample, vs: VehicleState) -> None:
         if self.mission is None:
             self.mission = build_mission(self.settings.mission, vs)
-            self._mission_t0 = att.time_s
-            self.stats.mission_start_autopilot_s = att.time_s
+            # The spin-up: the mission's time runs from −spinup_s, holding the start pose
+            # until 0 (whole ms, so the mission's samples fall on the same instants as without).
+            spinup = round(self.settings.mission.spinup_s * 1000.0) / 1000.0
+            self._spinup_target = spinup_target(self.mission, vs)
+            self._mission_t0 = att.time_s + spinup
+            self.stats.spinup_start_autopilot_s = att.time_s
+            self.stats.mission_start_autopilot_s = self._mission_t0
         self.controller = flight_controller(self.settings)
         self._await_reentry = False
-        self._next_status_s = att.time_s - (self._mission_t0 or 0.0)
+        self._next_status_s = max(att.time_s - (self._mission_t0 or 0.0), 0.0)  # none in the spin-up
         self._transition(State.MISSION, f"{self.mission.name} for {self.mission.duration_s:g} s")
 
     def _mission_cycle(self, att: AttitudeSample, vs: VehicleState, dt: float, t_rx: float) -> None:
         assert self.mission is not None and self._mission_t0 is not None and self.actuation is not None
         t = round((att.time_s - self._mission_t0) * 1000.0) / 1000.0  # whole ms, exact (see above)
-        target = self.mission.target(t)
+        target = self.mission.target(t) if t >= 0.0 or self._spinup_target is None else self._spinup_target
         out = self.controller.step(vs, target, dt)
         self.stats.mission_cycles += 1
         wheels = self.actuation.flight(out, vs, self._drives_ok())

@@ -101,6 +101,15 @@ def _waypoints(points: tuple[tuple[float, float], ...], speed: float) -> Callabl
     return target
 
 
+def spinup_target(mission: Mission, start: VehicleState) -> Target:
+    """What the spin-up before ``mission`` holds: the measured start position for a position
+    mission, level for an attitude mission; the heading held is the start's."""
+    if mission.uses_position:
+        return PositionReference(start.x_m, start.y_m, yaw_rad=start.yaw_rad)
+    level = Reference(0.0)
+    return AttitudeReference(level, level, Reference(start.yaw_rad))
+
+
 def build_mission(spec: MissionSettings, start: VehicleState) -> Mission:
     """The mission named in ``spec``, anchored at the measured ``start`` pose."""
     n = spec.name

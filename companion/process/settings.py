@@ -218,6 +218,15 @@ class MissionSettings:
         ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0)), "waypoints, NED x, y", "m", -1e5, 1e5
     )
     speed_m_s: float = setting(1.0, "waypoints cruise speed", "m/s", 0.0, 10.0, lo_open=True)
+    spinup_s: float = setting(
+        1.5,
+        "before the mission's clock starts: hold the start pose under flight thrust this long, so "
+        "the autopilot's estimator has seen the vehicle leave rest before it moves (PX4's land "
+        "detector republishes within 1 s a change that EKF2 dropped); 0 = none",
+        "s",
+        0.0,
+        60.0,
+    )
 
 
 @dataclass(frozen=True)

@@ -49,14 +49,20 @@ def mission_span_s(d: np.ndarray) -> tuple[float, float] | None:
 
 
 def truth_summary(
-    truth_csv: Path, mission: str = "circle", after_s: float = 20.0, mission_start_s: float | None = None
+    truth_csv: Path,
+    mission: str = "circle",
+    after_s: float = 20.0,
+    mission_start_s: float | None = None,
+    spinup_start_s: float | None = None,
 ) -> dict[str, Any]:
     """Judge a run from the plant's truth log over the mission, from its start to the last armed
     OFFBOARD row: tracking error (``after_s`` s into the mission on) and limits (rad, rad/s, m).
     The start is ``mission_start_s`` (truth-log time, s: the instant the companion's mission time
-    counts from) when given, else the first armed OFFBOARD row. In lockstep the physics starts at
-    that row; in real time the log also holds the time on the water before it, and either holds
-    the robot in HOLD after the mission until the processes stop: neither is judged."""
+    counts from) when given, else the first armed OFFBOARD row; the limits are judged from
+    ``spinup_start_s`` (the companion's spin-up before it) when given. In lockstep the physics
+    starts at the first armed OFFBOARD row; in real time the log also holds the time on the
+    water before it, and either holds the robot in HOLD after the mission until the processes
+    stop: neither is judged."""
     d = np.genfromtxt(truth_csv, delimiter=",", names=True)
     if d.size == 0:
         raise RuntimeError(f"{truth_csv}: empty truth log")
@@ -72,21 +78,26 @@ def truth_summary(
                 f"OFFBOARD rows ({t0:.3f}-{t1:.3f} s)"
             )
         t0 = mission_start_s
+    t_lim = t0 if spinup_start_s is None else max(min(spinup_start_s, t0), span[0])
+    lim = d[(d["t_s"] >= t_lim - 1e-6) & (d["t_s"] <= t1)]
     d = d[(d["t_s"] >= t0 - 1e-6) & (d["t_s"] <= t1)]
+    t0 = float(d["t_s"][0])  # the row the mission starts at (its start, to rounding)
     t = d["t_s"] - t0
     out: dict[str, Any] = {
         "mission_start_s": t0,
+        "spinup_s": t0 - t_lim,
         "roll_limit_kept": bool(
-            np.all((d["roll"] >= ROLL_LIMITS_RAD[0]) & (d["roll"] <= ROLL_LIMITS_RAD[1]))
+            np.all((lim["roll"] >= ROLL_LIMITS_RAD[0]) & (lim["roll"] <= ROLL_LIMITS_RAD[1]))
         ),
         "pitch_limit_kept": bool(
-            np.all((d["pitch"] >= PITCH_LIMITS_RAD[0]) & (d["pitch"] <= PITCH_LIMITS_RAD[1]))
+            np.all((lim["pitch"] >= PITCH_LIMITS_RAD[0]) & (lim["pitch"] <= PITCH_LIMITS_RAD[1]))
         ),
-        "yaw_rate_limit_kept": bool(np.all(np.abs(d["r"]) <= YAW_RATE_LIMIT_RAD_S)),
-        "max_abs_roll_rad": float(np.max(np.abs(d["roll"]))),
-        "min_pitch_rad": float(np.min(d["pitch"])),
-        "max_abs_yaw_rate_rad_s": float(np.max(np.abs(d["r"]))),
-        "duration_s": float(t[-1] + (t[1] - t[0] if t.size > 1 else 0.0)),
+        "yaw_rate_limit_kept": bool(np.all(np.abs(lim["r"]) <= YAW_RATE_LIMIT_RAD_S)),
+        "max_abs_roll_rad": float(np.max(np.abs(lim["roll"]))),
+        "min_pitch_rad": float(np.min(lim["pitch"])),
+        "max_abs_yaw_rate_rad_s": float(np.max(np.abs(lim["r"]))),
+        # rows are whole physics steps apart: to the µs, free of the float sum's last digit
+        "duration_s": round(float(t[-1] + (t[1] - t[0] if t.size > 1 else 0.0)), 6),
     }
     if mission == "circle":
         ref = np.array([[circle_reference(x).x_m, circle_reference(x).y_m] for x in t])
@@ -97,11 +108,14 @@ def truth_summary(
     return out
 
 
-def mission_start_in_truth(plant_summary: dict[str, Any], companion_summary: dict[str, Any]) -> float | None:
-    """The companion's mission start (the autopilot's time of its first mission sample) on the
-    truth log's clock (physics time = the stand-in's time − the plant's epoch), s; None when the
-    companion never started one."""
-    t_ap = companion_summary.get("mission_start_autopilot_s")
+def mission_start_in_truth(
+    plant_summary: dict[str, Any], companion_summary: dict[str, Any], key: str = "mission_start_autopilot_s"
+) -> float | None:
+    """The companion's mission start (the autopilot's time its mission's time counts from;
+    ``key="spinup_start_autopilot_s"``: of the spin-up before it) on the truth log's clock
+    (physics time = the stand-in's time − the plant's epoch), s; None when the companion never
+    started one."""
+    t_ap = companion_summary.get(key)
     if t_ap is None:
         return None
     return float(t_ap) - float(plant_summary.get("epoch_s") or 0.0)
@@ -376,7 +390,10 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     plant_summary = json.loads(plant_json.read_text())
     comp_summary = json.loads(companion_json.read_text())
     summary = truth_summary(
-        truth, args.mission, mission_start_s=mission_start_in_truth(plant_summary, comp_summary)
+        truth,
+        args.mission,
+        mission_start_s=mission_start_in_truth(plant_summary, comp_summary),
+        spinup_start_s=mission_start_in_truth(plant_summary, comp_summary, "spinup_start_autopilot_s"),
     )
     cycles = max(comp_summary.get("mission_cycles", 0), 1)
     mav_comp = comp_summary.get("mavlink", {})

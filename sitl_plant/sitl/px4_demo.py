@@ -217,14 +217,15 @@ def mission_t0(flight_csv: Path) -> float | None:
     return None
 
 
-def shift_truth(truth_csv: Path, t0: float, out_csv: Path, duration_s: float) -> None:
-    """The truth log of the mission on the mission clock (t_s = PX4 time − t0, 0 ≤ t_s < duration).
+def shift_truth(truth_csv: Path, t0: float, out_csv: Path, duration_s: float, spinup_s: float = 0.0) -> None:
+    """The truth log of the mission on the mission clock (t_s = PX4 time − t0,
+    −spinup_s ≤ t_s < duration: the companion's spin-up before the mission, then the mission).
 
     After the mission the companion holds and stops; what PX4 then does with the last
     outputs is not the mission's tracking (the summary reports it apart)."""
     d = np.genfromtxt(truth_csv, delimiter=",", names=True)
     t = d["px4_time_s"] - t0
-    keep = (t >= -1e-9) & (t < duration_s - 1e-9)
+    keep = (t >= -spinup_s - 1e-9) & (t < duration_s - 1e-9)
     names = list(d.dtype.names or ())
     with open(out_csv, "w") as f:
         f.write(",".join(["t_s", *names[1:]]) + "\n")
@@ -246,6 +247,22 @@ def after_mission(truth_csv: Path, t_end: float) -> dict[str, Any]:
         "mean_outputs": [round(float(np.mean(late[k])), 3) for k in ("u1", "u2", "u3", "u4")],
         "armed_at_end": bool(late["armed"][-1]),
     }
+
+
+def estimate_error(flight_csv: Path, truth_csv: Path, t_from: float, t_to: float) -> dict[str, float]:
+    """How far PX4's attitude estimate (the companion's flight log) was from the plant's truth
+    over PX4 time [t_from, t_to): largest |roll| and |pitch| difference, rad, the truth
+    interpolated to each sample's PX4 time."""
+    fl = np.genfromtxt(flight_csv, delimiter=",", names=True)
+    tr = np.genfromtxt(truth_csv, delimiter=",", names=True)
+    fl = fl[(fl["autopilot_time_s"] >= t_from - 1e-9) & (fl["autopilot_time_s"] < t_to - 1e-9)]
+    if fl.size == 0:
+        return {}
+    out = {}
+    for k in ("roll", "pitch"):
+        truth = np.interp(fl["autopilot_time_s"], tr["px4_time_s"], tr[k])
+        out[f"max_{k}_estimate_error_rad"] = float(np.max(np.abs(fl[k] - truth)))
+    return out
 
 
 def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
@@ -384,10 +401,13 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     t0 = mission_t0(out / "flight.csv")
     if t0 is None:
         raise RuntimeError(f"the companion never entered its mission; see {out / 'companion.log'}")
-    shift_truth(out / "truth_px4.csv", t0, out / "truth.csv", args.duration)
-    summary = truth_summary(out / "truth.csv", "circle")
-    summary["after_mission"] = after_mission(out / "truth_px4.csv", t0 + args.duration)
     comp = json.loads((out / "companion_summary.json").read_text())
+    spin0 = comp.get("spinup_start_autopilot_s")
+    spinup = max(t0 - float(spin0), 0.0) if spin0 is not None else 0.0
+    shift_truth(out / "truth_px4.csv", t0, out / "truth.csv", args.duration, spinup)
+    summary = truth_summary(out / "truth.csv", "circle", mission_start_s=0.0, spinup_start_s=-spinup)
+    summary["after_mission"] = after_mission(out / "truth_px4.csv", t0 + args.duration)
+    summary.update(estimate_error(out / "flight.csv", out / "truth_px4.csv", t0 - spinup, t0 + args.duration))
     simsum = json.loads((out / "sim_summary.json").read_text())
     cycles = max(comp.get("mission_cycles", 0), 1)
     summary.update(

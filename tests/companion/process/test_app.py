@@ -375,6 +375,44 @@ def test_status_line_every_period_of_mission_time(rig_factory, caplog):
     assert "deadline misses" in lines[0]
 
 
+def test_spinup_holds_the_start_pose_then_the_mission_clock_starts(rig_factory):
+    """``mission.spinup_s`` of autopilot time under flight control at the start pose before
+    the mission's reference (here the circle, whose start is 2.8 m away) begins at t = 0."""
+    r = rig_factory(["mission.name=circle", "mission.duration_s=0.5", "mission.spinup_s=1.5"])
+    assert r.app.setup()
+    r.run_until(streaming_for(0.5))
+    r.link.operator_enters_offboard()
+    r.run_until(in_mission)
+    targets = []
+
+    class Recorder:  # the controller, with the targets it is given recorded
+        def __init__(self, inner):
+            self.inner = inner
+
+        def step(self, vs, target, dt):
+            targets.append((r.link.t_ap, target))
+            return self.inner.step(vs, target, dt)
+
+    r.app.controller = Recorder(r.app.controller)  # type: ignore[assignment]
+    r.run_until(stopped)
+    st = r.app.stats
+    assert st.mission_start_autopilot_s - st.spinup_start_autopilot_s == pytest.approx(1.5)
+    start = targets[0][1]
+    hold = [tg for t, tg in targets if t < st.mission_start_autopilot_s - 1e-6]
+    flown = [tg for t, tg in targets if t >= st.mission_start_autopilot_s - 1e-6]
+    assert len(hold) == pytest.approx(1.5 / 0.004, abs=2) and all(tg == start for tg in hold)
+    assert (start.vx_m_s, start.vy_m_s) == (0.0, 0.0)
+    assert flown and flown[0] != start and abs(flown[0].y_m + 10.0) < 1e-9  # circle(0) = (0, -10)
+    assert len(flown) == pytest.approx(0.5 / 0.004, abs=2)
+
+
+def test_no_spinup_starts_the_mission_at_once(rig_factory):
+    r = rig_factory(["mission.spinup_s=0", "run.arm=true"])
+    assert r.app.setup()
+    r.run_until(stopped)
+    assert r.app.stats.mission_start_autopilot_s == r.app.stats.spinup_start_autopilot_s
+
+
 def test_link_loss_outside_offboard_resumes_idle_without_hold(rig_factory):
     r = rig_factory(["mission.duration_s=30"])
     assert r.app.setup()

@@ -18,6 +18,7 @@ from typing import Any
 
 import pytest
 
+from companion.control.position import PositionLoop
 from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
 
 BUILDS = {b.version for b in list_builds()}
@@ -104,20 +105,10 @@ def flight(case: str, request: pytest.FixtureRequest) -> dict[str, Any]:
     return summaries[profile]
 
 
-#: PX4 v1.15.2 with the rates profile: in the approach PX4's estimate under-reads the roll the
-#: companion holds inside its limit (0.190 rad estimated, 0.215 true in one run), and the run
-#: then settles late: of 7 runs measured, the truth crossed the roll limit in 3 (0.211-0.217 rad)
-#: and one of those was 0.107 m off the circle after 20 s. The other cases keep every limit.
-RATES_1_15_MARGIN = pytest.mark.xfail(
-    strict=False,
-    reason="v1.15.2 rates: PX4's roll estimate lags the truth by ~0.02 rad in the approach; "
-    "roll over 0.209 rad in 3 of 7 runs (0.211-0.217), 0.107 m after 20 s in one",
-)
-CASES_MARKED = [pytest.param(c, marks=RATES_1_15_MARGIN) if c == "rates_1_15" else c for c in CASES]
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
 
 
-@pytest.mark.parametrize("case", CASES_MARKED)
+@pytest.mark.parametrize("case", CASES)
 def test_px4_demo_tracks_the_circle_within_a_decimetre_after_20_s(
     case: str, request: pytest.FixtureRequest
 ) -> None:
@@ -126,11 +117,27 @@ def test_px4_demo_tracks_the_circle_within_a_decimetre_after_20_s(
     assert s["max_position_error_after_20s_m"] <= 0.1
 
 
-@pytest.mark.parametrize("case", CASES_MARKED)
+@pytest.mark.parametrize("case", CASES)
 def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, request: pytest.FixtureRequest) -> None:
     s = flight(case, request)
     assert s["roll_limit_kept"], s["max_abs_roll_rad"]
     assert s["pitch_limit_kept"]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_px4_demo_px4s_attitude_estimate_follows_the_truth(case: str, request: pytest.FixtureRequest) -> None:
+    """The companion keeps PX4's estimate inside the limits and its references
+    ``PositionLoop.ref_margin_rad`` inside them, so the truth keeps the limits only while the
+    estimate is closer to it than that margin: here over the spin-up and the mission. Without
+    the spin-up, on v1.15.2 EKF2 missed the land detector's change to not landed
+    (``EstimatorInterface::setSystemFlagData`` drops a flag update within its minimum interval
+    of the last; commander publishes vehicle_status every 10 ms until takeoff) and fused zero
+    velocity and zero rotation while the robot accelerated: up to 0.040 rad of roll off the
+    truth, and the roll limit crossed (docs/px4.md §3)."""
+    s = flight(case, request)
+    margin = PositionLoop().ref_margin_rad
+    assert s["max_roll_estimate_error_rad"] < margin
+    assert s["max_pitch_estimate_error_rad"] < margin
 
 
 @pytest.mark.parametrize("case", CASES)

@@ -109,13 +109,15 @@ def test_lockstep_sitl_agrees_with_the_offline_simulation(tmp_path):
     The companion asks for LOCAL_POSITION_NED at the control rate here, as the offline loop
     sees the position every cycle (at the default 50 Hz the traces differ by a few cm). The
     offline loop runs the companion's own controller, built from its default settings (the
-    yaw-rate prediction on; the paper's law alone ends 4-5 cm away on this circle)."""
+    yaw-rate prediction on; the paper's law alone ends 4-5 cm away on this circle), with no
+    spin-up: the offline loop starts the mission at once (it has no autopilot estimator to wait
+    for)."""
     duration = 12.0
     run_demo(
         demo_args(
             tmp_path,
             duration=duration,
-            companion_set=["mavlink.position_rate_hz=250"],
+            companion_set=["mavlink.position_rate_hz=250", "mission.spinup_s=0"],
         )
     )
     d = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)

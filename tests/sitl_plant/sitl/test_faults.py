@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.process.settings import load_settings
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 from mavlink_bridge.connection import MavConnection, SourceFilter
 from mavlink_bridge.links import UdpTransport
@@ -35,6 +36,7 @@ from vehicle.limits import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD
 
 ATTITUDE_TIMEOUT_S = 0.1  # companion default (control.attitude_timeout_s)
 PERIOD_S = 1.0 / 250.0  # control period
+SPINUP_S = load_settings().mission.spinup_s  # the companion's default spin-up before a mission, s
 COM_OF_LOSS_T = 1.0  # cdr-plant default
 
 
@@ -591,10 +593,11 @@ def test_companion_sigkill_disarms_stops_the_wheels_and_a_restart_does_not_resum
     d = truth(rig.truth)
     t = d["t_s"]
     cmds = rotor_cmds(d)
-    # the first companion's last logged cycle (mission time = physics time): a killed process
-    # may have sent one more command than it logged
+    # the first companion's last logged cycle on the physics clock (mission time + the spin-up
+    # before it: the physics starts with the spin-up): a killed process may have sent one more
+    # command than it logged
     flight_a = np.genfromtxt(tmp_path / "flight-a.csv", delimiter=",", names=True)
-    last_cycle_s = float(np.nanmax(flight_a["t_s"]))
+    last_cycle_s = float(np.nanmax(flight_a["t_s"])) + SPINUP_S
     assert last_cycle_s >= kill_t - PERIOD_S
     s = _loss_sequence(d, last_cycle_s + PERIOD_S)
     wheels = int(np.argmax((t > last_cycle_s) & (d["cmd_wl"] == 0.0) & (d["cmd_wr"] == 0.0)))
@@ -622,7 +625,11 @@ def test_companion_sigkill_disarms_stops_the_wheels_and_a_restart_does_not_resum
     assert np.all(np.isfinite(np.stack([d[c] for c in d.dtype.names], axis=1)[:, :25]))
     assert plant["world"]["non_finite_commands"] == 0
     assert "watchdog expiry latched" in log_b
-    assert b["state"] == "stopped" and b["exit_code"] == 0 and b["mission_cycles"] == 3 * 250 + 1
+    assert (
+        b["state"] == "stopped"
+        and b["exit_code"] == 0
+        and b["mission_cycles"] == round((3 + SPINUP_S) * 250) + 1
+    )
 
 
 # --- load: a foreign flood -----------------------------------------------------------------
@@ -708,17 +715,30 @@ class Flooder(threading.Thread):
                 while self.sent < due:
                     sock.sendto(frames[self.sent % 256], ("127.0.0.1", port))
                     self.sent += 1
+                if self.sent % 250 < batch:
+                    self._read_drops(port)
                 time.sleep(0.002)
         finally:
             self.wall_s = time.monotonic() - t0
             sock.close()
-        time.sleep(0.5)  # the companion drains what is queued; nothing more can be dropped
-        self.kernel_drops = udp_drops(port)
+        # The companion drains what is queued (nothing more can be dropped); its socket may
+        # close meanwhile (a fast machine ends the mission), so the last count read stands.
+        drain_end = time.monotonic() + 0.5
+        while time.monotonic() < drain_end:
+            self._read_drops(port)
+            time.sleep(0.01)
+
+    def _read_drops(self, port: int) -> None:
+        """Keep the kernel's drop count of the companion's socket while it is open."""
+        n = udp_drops(port)
+        if n is not None:
+            self.kernel_drops = n
 
 
-#: The flooded mission, s of simulated time: longer than the flood (3.5 s of wall time from the
-#: mission's start) at the lockstep's speed on an idle machine (measured up to 3x real time).
-MISSION_S = 15.0
+#: The flooded mission, s of simulated time: longer than the flood (4 s of wall time from the
+#: mission's start, with the drain) at up to 10x real time; lockstep runs 3-4x real time on an
+#: idle machine (15 s ended mid-flood there), slower when the machine is busy.
+MISSION_S = 40.0
 
 
 @pytest.mark.slow
@@ -776,7 +796,7 @@ def test_a_5000_per_s_foreign_flood_is_counted_and_changes_nothing(tmp_path):
         assert comp["stale_events"] == 0 and comp["exit_code"] == 0
         assert plant["standin"]["failsafes"] == 0
         assert s["lockstep_timeouts_in_mission"] == 0
-        assert mission_t[0] == 0.0 and mission_t[-1] >= MISSION_S
+        assert mission_t[0] == -SPINUP_S and mission_t[-1] >= MISSION_S
         assert np.max(np.diff(mission_t)) <= PERIOD_S + 1e-6
         assert s["duration_s"] >= MISSION_S
     # else a full receive buffer (the companion descheduled on a loaded machine) also dropped
