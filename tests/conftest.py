@@ -41,6 +41,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     n = session.config.getoption("--busy") or 0
     if n < 0:
         raise pytest.UsageError("--busy N needs N >= 0")
+    if hasattr(session.config, "workerinput"):
+        return  # with pytest-xdist the controller keeps the busy processes, not each worker
     for _ in range(n):
         _BUSY.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
 

@@ -412,7 +412,7 @@ class HilSimulator:
         self._truth: IO[str] | None = None
         self._pace_anchor: tuple[float, float] | None = None
         self._last_output_us: int | None = None
-        self._output_gaps_us: deque[int] = deque(maxlen=32)
+        self._output_gaps_us: deque[int] = deque(maxlen=64)
         self.wall_clock: Callable[[], float] = time.monotonic
         """The wall clock of the pacing (s); tests inject their own."""
         self.attitude_age_ms: dict[int, int] = {}
@@ -555,14 +555,22 @@ class HilSimulator:
         self.outputs = controls
 
     def outputs_due(self) -> bool:
-        """PX4's rate loop runs in this step: its outputs' period (the shortest of the last gaps
-        between HIL_ACTUATOR_CONTROLS stamps, µs) has passed since the last ones. With sensor
-        steps finer than PX4's rate loop (``sensor_hz`` above IMU_GYRO_RATEMAX) not every
-        step has outputs; at 250 Hz every step has."""
+        """PX4's rate loop likely runs in this step: of the recent gaps between
+        HIL_ACTUATOR_CONTROLS stamps at least as long as the time since the last outputs, half
+        or more ended at this step (the gaps' hazard at this age, µs to the step). With sensor
+        steps finer than PX4's rate loop (``sensor_hz`` above IMU_GYRO_RATEMAX) not every step
+        has outputs: at 500 Hz PX4 1.15 outputs every 4 ms with a rare 2 ms gap, which must
+        not make every step wait (a wait in vain costs ``actuator_timeout_s``); at 250 Hz
+        every step has outputs. An age longer than every recent gap waits too."""
         if self._last_output_us is None or not self._output_gaps_us:
             return True
         half_step = 500_000 / self.config.sensor_hz
-        return self.time_usec - self._last_output_us >= min(self._output_gaps_us) - half_step
+        age = self.time_usec - self._last_output_us
+        longer = [g for g in self._output_gaps_us if g > age - half_step]
+        if not longer:
+            return True
+        ending_now = sum(1 for g in longer if g < age + half_step)
+        return 2 * ending_now >= len(longer)
 
     def _wait_for_actuators(self) -> None:
         """Take PX4's outputs of this step. While PX4 is armed (its last HIL_ACTUATOR_CONTROLS

@@ -322,6 +322,19 @@ def test_outputs_are_awaited_only_on_steps_px4s_rate_loop_runs() -> None:
     assert not sim.outputs_due()
     sim._step = 5  # 12 ms: a period after them
     assert sim.outputs_due()
+    # PX4 1.15 at 500 Hz steps: every 4 ms with a rare 2 ms gap (seen: 2 in 215). The rare
+    # gap must not make the step after each output wait (0.1 s in vain, 250 times a second)
+    t = 8000  # the last outputs above
+    for k in range(40):
+        t += 2000 if k == 10 else 4000
+        sim._step = t // 2000 - 1  # the step at t (step k is at (k + 1) · 2 ms)
+        outputs(t)
+    sim._step = t // 2000  # 2 ms after the last outputs
+    assert not sim.outputs_due()
+    sim._step = t // 2000 + 1  # 4 ms after: due
+    assert sim.outputs_due()
+    sim._step = t // 2000 + 2  # 6 ms: longer than every recent gap, PX4 is late: wait
+    assert sim.outputs_due()
     every_step = HilSimulator(HilConfig())  # 250 Hz: outputs every step
     every_step._take_outputs(mav.hil_actuator_controls_encode(4000, [0.0] * 16, 128, 1))
     every_step._step = 1
