@@ -564,6 +564,19 @@ class CanSimpleCodec:
             cmd: getattr(_TYPE_BY_CMD[cmd], "MIN_LENGTH", _min_length_bytes(m))
             for cmd, m in self._dbc_by_cmd.items()
         }
+        self._checks = {
+            cmd: tuple((sig.name, sig.minimum, sig.maximum) for sig in m.signals)
+            for cmd, m in self._dbc_by_cmd.items()
+        }
+        """Per command: (signal, minimum, maximum) of each DBC signal, in DBC order."""
+        self._fields = {
+            cmd: tuple(
+                (name, _TYPE_BY_CMD[cmd].SIGNALS[name], kind)
+                for name, kind in _field_types(_TYPE_BY_CMD[cmd]).items()
+            )
+            for cmd in self._dbc_by_cmd
+        }
+        """Per command: (field, signal, type) of each payload field."""
         self._fast: dict[int, Any] = {}
         """Per command: its :class:`~can_paddles.fastpack.FastFrame` (derived from the same DBC
         message, tested bit for bit against cantools), for the messages whose payload names
@@ -656,35 +669,32 @@ class CanSimpleCodec:
         if not isinstance(signals, dict):  # pragma: no cover - the DBC has no multiplexed messages
             return Rejection(RejectReason.WRONG_LENGTH, f"{dbc_msg.name}: not a flat signal set", arb_id)
         numbers: dict[str, int | float] = {}
-        for signal in dbc_msg.signals:
-            if signal.name not in signals:  # optional trailing signal (see MIN_LENGTH)
+        for name, minimum, maximum in self._checks[cmd_id]:
+            if name not in signals:  # optional trailing signal (see MIN_LENGTH)
                 continue
-            value = signals[signal.name]
+            value = signals[name]
             if not isinstance(value, (int, float)):  # pragma: no cover - decoded without choices
-                return Rejection(RejectReason.OUT_OF_RANGE, f"{signal.name} = {value!r} not a number", arb_id)
+                return Rejection(RejectReason.OUT_OF_RANGE, f"{name} = {value!r} not a number", arb_id)
             if isinstance(value, float) and not math.isfinite(value):
-                return Rejection(RejectReason.NON_FINITE, f"{signal.name} = {value!r}", arb_id)
-            if (signal.minimum is not None and value < signal.minimum) or (
-                signal.maximum is not None and value > signal.maximum
-            ):
+                return Rejection(RejectReason.NON_FINITE, f"{name} = {value!r}", arb_id)
+            if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
                 return Rejection(
                     RejectReason.OUT_OF_RANGE,
-                    f"{signal.name} = {value!r} outside [{signal.minimum}, {signal.maximum}]",
+                    f"{name} = {value!r} outside [{minimum}, {maximum}]",
                     arb_id,
                 )
-            numbers[signal.name] = value
-        cls = _TYPE_BY_CMD[cmd_id]
+            numbers[name] = value
         kwargs: dict[str, Any] = {}
-        for field_name, kind in _field_types(cls).items():
-            if cls.SIGNALS[field_name] not in numbers:
+        for field_name, signal_name, kind in self._fields[cmd_id]:
+            if signal_name not in numbers:
                 continue  # dataclass default
-            raw = numbers[cls.SIGNALS[field_name]]
+            raw = numbers[signal_name]
             try:
                 kwargs[field_name] = kind(raw) if kind is not float else float(raw)
             except ValueError:
                 return Rejection(
                     RejectReason.OUT_OF_RANGE,
-                    f"{cls.SIGNALS[field_name]} = {raw!r} not a {kind.__name__}",
+                    f"{signal_name} = {raw!r} not a {kind.__name__}",
                     arb_id,
                 )
-        return Frame(node_id, cls(**kwargs))
+        return Frame(node_id, _TYPE_BY_CMD[cmd_id](**kwargs))

@@ -64,6 +64,12 @@ COLUMNS: tuple[str, ...] = (
 )
 
 
+_EMPTY: tuple[str, ...] = ("",) * len(COLUMNS)
+_CELL_FORMAT = {float: "%.7g", bool: "%d", int: "%d", str: "%s"}
+"""printf codes that write a cell as :meth:`FlightLog.row_reference` does: ``%.7g`` is the
+formatter of ``f"{v:.7g}"``, ``%d`` of a bool is ``int(v)``, an int and a str go as they are."""
+
+
 class FlightLog:
     """CSV writer with a fixed header; ``row`` takes the columns by name (missing = empty)."""
 
@@ -74,8 +80,42 @@ class FlightLog:
         self._writer = csv.writer(self._file)
         self._writer.writerow(COLUMNS)
         self.rows = 0
+        self._formats: dict[tuple[type, ...], str | None] = {}
+        """Per tuple of cell types: one printf format for the whole line (None: a type
+        without a code, written by :meth:`row_reference`)."""
 
     def row(self, values: dict[str, float | str | bool]) -> None:
+        """Write one row; the line is that of :meth:`row_reference` (tested byte for byte),
+        built with one printf of the whole line when it can be: the line is checked to hold
+        no non-finite number (``nan``, ``inf``) and nothing the CSV writer would quote
+        (exactly one comma per column boundary, no quote or line break), else the reference
+        writes it."""
+        if self._file is None:
+            return
+        cells = tuple(map(values.get, COLUMNS, _EMPTY))
+        kinds = tuple(map(type, cells))
+        fmt = self._formats.get(kinds, "")
+        if fmt == "":
+            codes = [_CELL_FORMAT.get(k) for k in kinds]
+            fmt = self._formats[kinds] = ",".join(codes) if None not in codes else None  # type: ignore[arg-type]
+        if fmt is not None:
+            line = fmt % cells
+            if (
+                "nan" not in line
+                and "inf" not in line
+                and line.count(",") == len(COLUMNS) - 1
+                and '"' not in line
+                and "\n" not in line
+                and "\r" not in line
+            ):
+                self._file.write(line + "\r\n")  # the CSV writer's line terminator
+                self.rows += 1
+                return
+        self.row_reference(values)
+
+    def row_reference(self, values: dict[str, float | str | bool]) -> None:
+        """Write one row through the CSV writer, cell by cell: floats ``.7g`` (empty when not
+        finite), bools 0/1, missing columns empty."""
         if self._file is None:
             return
         out = []

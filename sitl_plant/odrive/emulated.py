@@ -544,6 +544,17 @@ class EmulatedDrivePair:
             for drive in self.drives.values():
                 self._send(drive.node_id, drive.advance(t_s))
 
+    def receive(self, t_s: float, wait_s: float = 0.0) -> None:
+        """Handle the pending frames at ``t_s`` (s) without advancing the drives; ``wait_s`` > 0
+        first blocks (wall clock) for one frame as :meth:`step` does. A lockstep simulator
+        waiting for the companion's wheel commands calls this, then :meth:`step` once: the
+        drives run their control loop once per instant, however the frames of that instant
+        were spread over wake-ups."""
+        with self._lock:
+            if wait_s > 0.0:
+                self._wait_one(t_s, wait_s)
+            self._drain(t_s)
+
     def _wait_one(self, t_s: float, wait_s: float) -> None:
         try:
             msg = self.bus.recv(timeout=wait_s)

@@ -142,21 +142,27 @@ class ControlAllocation:
         self.mix: list[list[float]] = mix.tolist()
         self._eff: list[list[float]] = eff.tolist()
         self._scale: list[float] = scale.tolist()
+        m = self.mix
+        self._cols: tuple[list[float], ...] = tuple([m[i][j] for i in range(n)] for j in range(6))
+        """Column j of the mix (constant: the allocation reads them every step)."""
+        self._lo, self._hi = [0.0] * n, [1.0] * n
+        self._yaw_hi = [
+            h + (h - low) * MINIMUM_YAW_MARGIN for h, low in zip(self._hi, self._lo, strict=False)
+        ]
 
     def allocate(self, torque: tuple[float, float, float], thrust: float) -> list[float]:
         """Normalised (roll, pitch, yaw) torque and thrust [0, 1] -> motor commands [0, 1]."""
         m, n = self.mix, self.n
         c = (torque[0], torque[1], torque[2], 0.0, 0.0, -thrust)
         sp = [m[i][0] * c[0] + m[i][1] * c[1] + m[i][5] * c[5] for i in range(n)]
-        thrust_z = [m[i][5] for i in range(n)]
-        lo, hi = [0.0] * n, [1.0] * n
+        roll, pitch, yaw, thrust_z = self._cols[0], self._cols[1], self._cols[2], self._cols[5]
+        lo, hi = self._lo, self._hi
         _desaturate(sp, thrust_z, lo, hi, increase_only=True)
-        _desaturate(sp, [m[i][0] for i in range(n)], lo, hi)
-        _desaturate(sp, [m[i][1] for i in range(n)], lo, hi)
+        _desaturate(sp, roll, lo, hi)
+        _desaturate(sp, pitch, lo, hi)
         for i in range(n):
             sp[i] += m[i][2] * c[2]
-        yaw_hi = [h + (h - low) * MINIMUM_YAW_MARGIN for h, low in zip(hi, lo, strict=False)]
-        _desaturate(sp, [m[i][2] for i in range(n)], lo, yaw_hi)
+        _desaturate(sp, yaw, lo, self._yaw_hi)
         _desaturate(sp, thrust_z, lo, hi, increase_only=True)
         return [min(max(v, 0.0), 1.0) for v in sp]
 
@@ -170,17 +176,24 @@ class ControlAllocation:
 
 
 def _gain(vec: list[float], sp: list[float], lo: list[float], hi: list[float]) -> float:
+    # ``if k < k_min`` / ``if k > k_max`` are min() / max() with the same ties (first wins).
     k_min = 0.0
     k_max = 0.0
-    for i, d in enumerate(vec):
+    for d, s, low, high in zip(vec, sp, lo, hi, strict=False):
         if abs(d) < FLT_EPSILON:
             continue
-        if sp[i] < lo[i]:
-            k = (lo[i] - sp[i]) / d
-            k_min, k_max = min(k_min, k), max(k_max, k)
-        if sp[i] > hi[i]:
-            k = (hi[i] - sp[i]) / d
-            k_min, k_max = min(k_min, k), max(k_max, k)
+        if s < low:
+            k = (low - s) / d
+            if k < k_min:
+                k_min = k
+            if k > k_max:
+                k_max = k
+        if s > high:
+            k = (high - s) / d
+            if k < k_min:
+                k_min = k
+            if k > k_max:
+                k_max = k
     return k_min + k_max
 
 

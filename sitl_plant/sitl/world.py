@@ -504,7 +504,7 @@ class SitlWorld:
                 # The wheel commands are the companion's last words of a cycle: once they are
                 # here the setpoint (sent before them) is too, so one wake-up serves both.
                 assert self.drives is not None
-                self.drives.step(t, wait_s=wait)  # sleeps on the bus until a frame comes
+                self.drives.receive(t, wait_s=wait)  # sleeps on the bus until a frame comes
                 if not mav_ok:
                     self.standin.drain()  # same instant; the receive after the wait runs the rest
             elif need_mav and not mav_ok:
