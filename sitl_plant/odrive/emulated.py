@@ -353,8 +353,9 @@ class EmulatedDrive:
             self._next_encoder_s = t_s
         dt_s = max(0.0, t_s - self._t_s)
         self._t_s = max(self._t_s, t_s)
+        cfg = self.config
 
-        if self._watchdog_expired(t_s):
+        if cfg.watchdog_enabled and self._watchdog_expired(t_s):
             if not self.active_errors & AxisError.WATCHDOG_TIMER_EXPIRED:
                 self.events["watchdog_expired"] += 1
             if self.closed_loop:
@@ -363,27 +364,24 @@ class EmulatedDrive:
                 self.active_errors |= AxisError.WATCHDOG_TIMER_EXPIRED
 
         self._update_setpoint(dt_s)
+        closed = self.axis_state == AxisState.CLOSED_LOOP_CONTROL  # self.closed_loop from here on
         vel_before = self.vel_estimate_rev_s
         if not self.plant_attached:
             self.vel_estimate_rev_s = _first_order(
-                self.vel_estimate_rev_s,
-                self.commanded_velocity_rev_s,
+                vel_before,
+                self.vel_setpoint_rev_s if closed else 0.0,  # self.commanded_velocity_rev_s
                 dt_s,
-                self.config.velocity_time_constant_s,
+                cfg.velocity_time_constant_s,
             )
-        self.pos_estimate_rev += self.vel_estimate_rev_s * dt_s
-        if self.closed_loop:
-            accel_rev_s2 = (self.vel_estimate_rev_s - vel_before) / dt_s if dt_s > 0 else 0.0
-            self.torque_nm = self.load_torque_nm + self.config.rotor_inertia_kgm2 * TWO_PI * accel_rev_s2
+        vel = self.vel_estimate_rev_s
+        self.pos_estimate_rev += vel * dt_s
+        if closed:
+            accel_rev_s2 = (vel - vel_before) / dt_s if dt_s > 0 else 0.0
+            self.torque_nm = self.load_torque_nm + cfg.rotor_inertia_kgm2 * TWO_PI * accel_rev_s2
+            if cfg.enable_overspeed_error and abs(vel) > cfg.vel_limit_tolerance * cfg.vel_limit_rev_s:
+                self._disarm(AxisError.VELOCITY_LIMIT_VIOLATION)
         else:
             self.torque_nm = 0.0
-        cfg = self.config
-        if (
-            self.closed_loop
-            and cfg.enable_overspeed_error
-            and abs(self.vel_estimate_rev_s) > cfg.vel_limit_tolerance * cfg.vel_limit_rev_s
-        ):
-            self._disarm(AxisError.VELOCITY_LIMIT_VIOLATION)
 
         assert self._next_heartbeat_s is not None and self._next_encoder_s is not None
         out: list[Payload] = []

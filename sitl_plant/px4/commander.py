@@ -294,7 +294,7 @@ def update(
                 return replace(state, failsafe=True, terminal=rule.action, mode=rule.mode or state.mode)
             if rule.action is LossAction.MODE and rule.mode is not None:
                 state = replace(state, failsafe=True, mode=rule.mode)
-    if thrust_sp > LOW_THROTTLE:
+    if thrust_sp > LOW_THROTTLE and not state.took_off:
         state = replace(state, took_off=True)
     prflt = params.com_disarm_prflt_s
     if prflt > 0.0 and not state.took_off and state.armed_t_s is not None and t_s - state.armed_t_s > prflt:

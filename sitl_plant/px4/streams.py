@@ -80,8 +80,10 @@ class StreamSchedule:
         """Messages due at ``t_s``; each is rescheduled one interval later."""
         out = []
         eps = 1e-9
+        not_before = t_s + eps
         for msg_id, s in self._streams.items():
-            if math.isinf(s.interval_s) or t_s + eps < s.next_due_s:
+            # Not yet due, or disabled (intervals are > 0: math.isinf is == inf here).
+            if not_before < s.next_due_s or s.interval_s == math.inf:
                 continue
             out.append(msg_id)
             s.next_due_s += s.interval_s

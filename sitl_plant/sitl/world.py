@@ -300,12 +300,13 @@ class SitlWorld:
         return [norm[PAPER_TO_PX4_MOTOR[i]] * p.rotor_speed_max_rad_s for i in range(4)]
 
     def _wheel_commands(self) -> list[float]:
-        if self.drives is None:
+        if self._drive_lr is None:
             return [0.0, 0.0]
         g = self.config.gear_ratio
+        left, right = self._drive_lr  # drives.velocity_setpoint_rev_s("left"), ("right")
         return [
-            motor_rev_s_to_wheel_rad_s(self.drives.velocity_setpoint_rev_s(side), g)
-            for side in ("left", "right")
+            motor_rev_s_to_wheel_rad_s(left.commanded_velocity_rev_s, g),
+            motor_rev_s_to_wheel_rad_s(right.commanded_velocity_rev_s, g),
         ]
 
     # --- stepping -------------------------------------------------------------------------
@@ -420,18 +421,17 @@ class SitlWorld:
 
     def _feed_drives(self) -> None:
         """Give the drives the plant's wheel speeds (motor rev/s) before they step."""
-        if self.drives is not None and self.physics_running:
+        if self._drive_lr is not None and self.physics_running:
             g = self.config.gear_ratio
             s = self.plant.state
-            self.drives.set_measured_velocity("left", wheel_rad_s_to_motor_rev_s(s[StateIndex.WHEEL_LEFT], g))
-            self.drives.set_measured_velocity(
-                "right", wheel_rad_s_to_motor_rev_s(s[StateIndex.WHEEL_RIGHT], g)
-            )
+            left, right = self._drive_lr  # drives.set_measured_velocity("left" / "right", ...)
+            left.set_measured_velocity(wheel_rad_s_to_motor_rev_s(s[StateIndex.WHEEL_LEFT], g))
+            right.set_measured_velocity(wheel_rad_s_to_motor_rev_s(s[StateIndex.WHEEL_RIGHT], g))
 
     def _drive_columns(self) -> list[float]:
-        if self.drives is None:
+        if self._drive_lr is None:
             return [math.nan] * 4
-        left, right = self.drives.left, self.drives.right
+        left, right = self._drive_lr
         return [
             float(left.closed_loop),
             float(right.closed_loop),

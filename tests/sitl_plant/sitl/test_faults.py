@@ -716,9 +716,11 @@ class Flooder(threading.Thread):
         self.kernel_drops = udp_drops(port)
 
 
-#: The flooded mission, s of simulated time: longer than the flood (3.5 s of wall time from the
-#: mission's start) at the lockstep's speed on an idle machine (measured up to 3x real time).
-MISSION_S = 15.0
+#: The flooded mission, s of simulated time: longer than the flood and its drain (4 s of wall
+#: time from the mission's start) at the lockstep's speed on an idle machine: up to 10x real
+#: time (the lockstep goal, a third of the offline loop's ~30x; 15 s, enough at the 3x measured
+#: once, ended before the drain at the 4x measured under the flood since).
+MISSION_S = 40.0
 
 
 @pytest.mark.slow
