@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import select
 from dataclasses import dataclass
-from typing import Protocol, TypeAlias, cast
+from typing import Any, Protocol, TypeAlias, cast
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -182,6 +182,19 @@ class MavConnection:
             self.mav.file.write(fastpath.pack(msg, self.mav))  # the bytes and state of mav.send
             return
         self.mav.send(msg)
+
+    def send_values(self, cls: type[MavMessage], values: tuple[Any, ...]) -> None:
+        """``send(cls(*values))`` (``values`` in the constructor's order); packed from the values
+        without building the message where :meth:`send` would take the fast path."""
+        if (
+            self.tx_muted
+            or self.signing is not None
+            or self.mav.send_callback is not None
+            or not fastpath.packable_type(cls, self.mav)
+        ):
+            self.send(cls(*values))
+            return
+        self.mav.file.write(fastpath.pack_values(cls, values, self.mav))  # the bytes and state of mav.send
 
     def poll(self) -> list[MavMessage]:
         """All messages received since the last call that pass the filter."""

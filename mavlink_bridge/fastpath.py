@@ -14,11 +14,14 @@ same pymavlink message objects ``MAVLink.parse_buffer`` would give (fields, head
 full pymavlink parser. A datagram it cannot split into whole frames (noise, a truncated frame, a
 MAVLink 1 frame) or a frame whose checksum fails is given whole to the full parser, which counts
 it the way it always has. :func:`pack` packs a message of a hot type to the exact bytes of
-``MAVLink.send`` and advances the sender's sequence number and totals as ``send`` does.
+``MAVLink.send`` and advances the sender's sequence number and totals as ``send`` does;
+:func:`pack_values` does the same from the constructor's values (its argument names and
+defaults read from the class too), without building the message object.
 """
 
 from __future__ import annotations
 
+import inspect
 import struct
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
@@ -94,6 +97,12 @@ class MessageLayout:
     unpacker: struct.Struct
     wire_slices: tuple[tuple[int, int, bool], ...]
     wire_fields: tuple[tuple[str, int], ...]
+    wire_args: tuple[tuple[int, int], ...] = ()
+    """For each field in wire order: its index among the constructor's arguments
+    (``fieldnames`` order) and its array length, for packing from values."""
+    arg_defaults: tuple[Any, ...] = ()
+    """The constructor's default of each argument (``inspect.Parameter.empty``: none), for
+    values that leave out trailing (extension) fields as ``mav.<name>_encode`` allows."""
 
     @classmethod
     def of(cls, msg_cls: type[mavlink.MAVLink_message]) -> MessageLayout:
@@ -118,6 +127,8 @@ class MessageLayout:
             msg_cls.unpacker,
             tuple(starts[n] for n in names),
             tuple(zip(ordered, arrays, strict=True)),
+            tuple((names.index(name), n) for name, n in zip(ordered, arrays, strict=True)),
+            _arg_defaults(msg_cls, names),
         )
 
     def values(self, payload: bytes) -> list[Any]:
@@ -138,6 +149,30 @@ class MessageLayout:
             else:
                 flat.append(v)
         return self.unpacker.pack(*flat)
+
+    def payload_of_values(self, values: tuple[Any, ...]) -> bytes:
+        """The payload of ``cls(*values)`` (``values`` in the constructor's order), wire order."""
+        if len(values) != len(self.arg_defaults):
+            tail = self.arg_defaults[len(values) :]
+            if len(values) > len(self.arg_defaults) or inspect.Parameter.empty in tail:
+                raise TypeError(
+                    f"{self.cls.__name__}: {len(values)} values for {len(self.arg_defaults)} fields"
+                )
+            values = (*values, *tail)
+        flat: list[Any] = []
+        for i, n in self.wire_args:
+            if n:
+                flat.extend(values[i])
+            else:
+                flat.append(values[i])
+        return self.unpacker.pack(*flat)
+
+
+def _arg_defaults(msg_cls: type[mavlink.MAVLink_message], names: list[str]) -> tuple[Any, ...]:
+    params = list(inspect.signature(msg_cls.__init__).parameters.values())[1:]
+    if [p.name for p in params] != names:
+        raise ValueError(f"{msg_cls.msgname}: constructor arguments are not its fieldnames")
+    return tuple(p.default for p in params)
 
 
 _RX_LAYOUTS: dict[int, MessageLayout] = {int(c.id): MessageLayout.of(c) for c in HOT_RX}
@@ -233,11 +268,26 @@ def packable(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bool:
     )
 
 
+def packable_type(cls: type[mavlink.MAVLink_message], mav: mavlink.MAVLink) -> bool:
+    """:func:`packable` for a message of class ``cls``."""
+    return cls in _TX_LAYOUTS and not mav.signing.sign_outgoing and mavlink.WIRE_PROTOCOL_VERSION == "2.0"
+
+
 def pack(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bytes:
     """The bytes ``mav.send(msg)`` writes, and ``mav``'s sequence number and totals advanced as
     ``send`` advances them (the caller writes the bytes). Only for :func:`packable` messages."""
     layout = _TX_LAYOUTS[type(msg)]
-    payload = layout.payload(msg)
+    return _frame(layout, layout.payload(msg), mav)
+
+
+def pack_values(cls: type[mavlink.MAVLink_message], values: tuple[Any, ...], mav: mavlink.MAVLink) -> bytes:
+    """``pack(cls(*values), mav)`` without building the message (``values`` in the constructor's
+    order, as ``mav.<name>_encode`` takes them). Only for :func:`packable_type` classes."""
+    layout = _TX_LAYOUTS[cls]
+    return _frame(layout, layout.payload_of_values(values), mav)
+
+
+def _frame(layout: MessageLayout, payload: bytes, mav: mavlink.MAVLink) -> bytes:
     plen = len(payload)
     while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 trailing-zero truncation, as _pack
         plen -= 1

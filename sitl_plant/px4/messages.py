@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_bridge.px4_modes import Px4MainMode, Px4Mode
@@ -82,8 +84,12 @@ def extended_sys_state(mav: mavlink.MAVLink, armed: bool) -> mavlink.MAVLink_mes
     return mav.extended_sys_state_encode(M.MAV_VTOL_STATE_UNDEFINED, landed)
 
 
-def attitude(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.MAVLink_message:
-    return mav.attitude_encode(
+# The streams sent every period or so come as the constructor's values too (``*_values``),
+# for ``MavConnection.send_values``; the message functions build their message from them.
+
+
+def attitude_values(t_s: float, v: VehicleTelemetry) -> tuple[Any, ...]:
+    return (
         time_boot_ms(t_s),
         v.roll_rad,
         v.pitch_rad,
@@ -94,9 +100,13 @@ def attitude(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.M
     )
 
 
-def attitude_quaternion(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.MAVLink_message:
+def attitude(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.MAVLink_message:
+    return mav.attitude_encode(*attitude_values(t_s, v))
+
+
+def attitude_quaternion_values(t_s: float, v: VehicleTelemetry) -> tuple[Any, ...]:
     w, x, y, z = euler_to_quaternion(v.roll_rad, v.pitch_rad, v.yaw_rad)
-    return mav.attitude_quaternion_encode(
+    return (
         time_boot_ms(t_s),
         w,
         x,
@@ -109,8 +119,16 @@ def attitude_quaternion(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -
     )
 
 
+def attitude_quaternion(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.MAVLink_message:
+    return mav.attitude_quaternion_encode(*attitude_quaternion_values(t_s, v))
+
+
 def highres_imu(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.MAVLink_message:
-    return mav.highres_imu_encode(
+    return mav.highres_imu_encode(*highres_imu_values(t_s, v))
+
+
+def highres_imu_values(t_s: float, v: VehicleTelemetry) -> tuple[Any, ...]:
+    return (
         time_usec(t_s),
         v.ax_m_s2,
         v.ay_m_s2,
@@ -129,8 +147,12 @@ def highres_imu(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlin
     )
 
 
+def local_position_ned_values(t_s: float, v: VehicleTelemetry) -> tuple[Any, ...]:
+    return (time_boot_ms(t_s), v.x_m, v.y_m, v.z_m, v.vx_m_s, v.vy_m_s, v.vz_m_s)
+
+
 def local_position_ned(mav: mavlink.MAVLink, t_s: float, v: VehicleTelemetry) -> mavlink.MAVLink_message:
-    return mav.local_position_ned_encode(time_boot_ms(t_s), v.x_m, v.y_m, v.z_m, v.vx_m_s, v.vy_m_s, v.vz_m_s)
+    return mav.local_position_ned_encode(*local_position_ned_values(t_s, v))
 
 
 def home_position(

@@ -715,14 +715,22 @@ class Px4StandIn:
             msg = enc.sys_status(mav)
         elif msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
             msg = enc.extended_sys_state(mav, self.state.armed)
-        elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            msg = enc.attitude(mav, t, v)
+        elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE:  # the four most frequent: from their values
+            ep.connection.send_values(M.MAVLink_attitude_message, enc.attitude_values(t, v))
+            return
         elif msg_id == M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
-            msg = enc.attitude_quaternion(mav, t, v)
+            ep.connection.send_values(
+                M.MAVLink_attitude_quaternion_message, enc.attitude_quaternion_values(t, v)
+            )
+            return
         elif msg_id == M.MAVLINK_MSG_ID_HIGHRES_IMU:
-            msg = enc.highres_imu(mav, t, v)
+            ep.connection.send_values(M.MAVLink_highres_imu_message, enc.highres_imu_values(t, v))
+            return
         elif msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            msg = enc.local_position_ned(mav, t, v)
+            ep.connection.send_values(
+                M.MAVLink_local_position_ned_message, enc.local_position_ned_values(t, v)
+            )
+            return
         elif msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
             c = self.config
             msg = enc.home_position(mav, t, c.home_lat_deg, c.home_lon_deg, c.home_alt_m)

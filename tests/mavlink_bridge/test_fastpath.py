@@ -208,3 +208,56 @@ def test_connection_send_writes_pymavlink_bytes() -> None:
         ref.send(ref.heartbeat_encode(18, 8, 0, 0, 4))
     assert tp.written == out
     assert conn.counters.messages_sent == 600 and conn.counters.bytes_sent == sum(map(len, out))
+
+
+@pytest.mark.parametrize("cls", fastpath.HOT_TX, ids=lambda c: c.msgname)
+def test_pack_values_equals_pymavlink_send(cls) -> None:
+    rng = random.Random(1000 + cls.id)
+    for _ in range(400):
+        fields = _random_fields(cls, rng)
+        ref_mav = _sender(rng)
+        fast_mav = mavlink.MAVLink(None, srcSystem=ref_mav.srcSystem, srcComponent=ref_mav.srcComponent)
+        fast_mav.seq = ref_mav.seq
+        out: list[bytes] = []
+        ref_mav.file = type("F", (), {"write": lambda self, b, out=out: out.append(bytes(b))})()
+        ref_mav.send(cls(*fields))
+        assert fastpath.packable_type(cls, fast_mav)
+        assert fastpath.pack_values(cls, tuple(fields), fast_mav) == out[0]
+        assert (fast_mav.seq, fast_mav.total_packets_sent, fast_mav.total_bytes_sent) == (
+            ref_mav.seq,
+            ref_mav.total_packets_sent,
+            ref_mav.total_bytes_sent,
+        )
+
+
+def test_connection_send_values_writes_what_send_writes() -> None:
+    """Hot and not hot, muted or not: ``send_values(cls, v)`` is ``send(cls(*v))``."""
+    rng = random.Random(5)
+    a, b = _Mem(), _Mem()
+    by_values, by_message = MavConnection(a, 1, 1), MavConnection(b, 1, 1)
+    classes = (*fastpath.HOT_TX, mavlink.MAVLink_heartbeat_message)
+    for k in range(600):
+        cls = classes[k % len(classes)]
+        fields = (
+            _random_fields(cls, rng)
+            if cls is not mavlink.MAVLink_heartbeat_message
+            else [2, 12, rng.randrange(256), rng.getrandbits(32), 4, 3]
+        )
+        muted = k % 7 == 0
+        by_values.tx_muted = by_message.tx_muted = muted
+        by_values.send_values(cls, tuple(fields))
+        by_message.send(cls(*fields))
+    assert a.written == b.written
+    assert by_values.counters.__dict__ == by_message.counters.__dict__
+    assert by_values.tx_muted_messages == by_message.tx_muted_messages > 0
+
+
+def test_pack_values_takes_the_constructors_defaults_for_left_out_extensions() -> None:
+    cls = mavlink.MAVLink_highres_imu_message  # extension field ``id``, default 0
+    fields = _random_fields(cls, random.Random(3))
+    full, short = mavlink.MAVLink(None), mavlink.MAVLink(None)
+    assert fastpath.pack_values(cls, (*fields[:-1], 0), full) == fastpath.pack_values(
+        cls, tuple(fields[:-1]), short
+    )
+    with pytest.raises(TypeError):
+        fastpath.pack_values(cls, tuple(fields[:-3]), short)  # a required field missing
