@@ -37,6 +37,21 @@ def pytest_configure(config: pytest.Config) -> None:
         config.option.basetemp = tempfile.mkdtemp(prefix="cdr-pytest-")
 
 
+#: Test folders that run real PX4 SITL builds. With pytest-xdist (``scripts/test`` runs
+#: ``-n auto --dist loadgroup``) they share one group, so one worker runs them one module after
+#: another: each assigns its PX4 instances (ports) knowing only its own.
+PX4_TEST_DIRS = ("tests/px4_conformance/", "tests/sitl_plant/px4sitl/")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Group the tests for pytest-xdist's ``loadgroup``: a module's tests stay together (its
+    module-scoped fixtures run once), and the PX4 SITL modules form one group."""
+    for item in items:
+        path = item.nodeid.split("::", 1)[0]
+        group = "px4-sitl" if path.startswith(PX4_TEST_DIRS) else path
+        item.add_marker(pytest.mark.xdist_group(group))
+
+
 def pytest_sessionstart(session: pytest.Session) -> None:
     n = session.config.getoption("--busy") or 0
     if n < 0:

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import itertools
 import math
 import random
 import select
@@ -555,18 +556,23 @@ class HilSimulator:
         self.outputs = controls
 
     def outputs_due(self) -> bool:
-        """PX4's rate loop likely runs in this step: of the recent gaps between
-        HIL_ACTUATOR_CONTROLS stamps at least as long as the time since the last outputs, half
-        or more ended at this step (the gaps' hazard at this age, µs to the step). With sensor
-        steps finer than PX4's rate loop (``sensor_hz`` above IMU_GYRO_RATEMAX) not every step
-        has outputs: at 500 Hz PX4 1.15 outputs every 4 ms with a rare 2 ms gap, which must
-        not make every step wait (a wait in vain costs ``actuator_timeout_s``); at 250 Hz
-        every step has outputs. An age longer than every recent gap waits too."""
+        """PX4's rate loop likely runs in this step (µs to the step): of the recent gaps between
+        HIL_ACTUATOR_CONTROLS stamps that followed a gap like the last one, those at least as
+        long as the time since the last outputs, half or more ended at this age (the hazard of
+        the next gap given the last). With sensor steps finer than PX4's rate loop
+        (``sensor_hz`` above IMU_GYRO_RATEMAX) not every step has outputs, and a wait in vain
+        costs ``actuator_timeout_s``. Seen at 500 Hz on PX4 1.15: every 4 ms with a rare 2 ms
+        gap, and with actuator-set (its commands publish outputs too) 2 and 6 ms in turn. At
+        250 Hz every step has outputs. With no such history, or an age longer than all of it,
+        it waits."""
         if self._last_output_us is None or not self._output_gaps_us:
             return True
         half_step = 500_000 / self.config.sensor_hz
+        gaps = self._output_gaps_us
+        last = gaps[-1]
+        after_last = [b for a, b in zip(gaps, itertools.islice(gaps, 1, None)) if abs(a - last) < half_step]
         age = self.time_usec - self._last_output_us
-        longer = [g for g in self._output_gaps_us if g > age - half_step]
+        longer = [g for g in (after_last or gaps) if g > age - half_step]
         if not longer:
             return True
         ending_now = sum(1 for g in longer if g < age + half_step)

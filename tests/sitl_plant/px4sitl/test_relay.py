@@ -15,9 +15,9 @@ def test_px4s_onboard_remote_port_is_shared_above_instance_9() -> None:
 
 
 def test_relay_above_instance_9_knocks_until_px4_answers_and_then_forwards() -> None:
-    """A fake PX4 on 14580 + 12 receives the relay's one-byte knock; what it sends back to the
+    """A fake PX4 on 14580 + 19 receives the relay's one-byte knock; what it sends back to the
     knock's address reaches the companion's port unchanged, and the relay stops knocking."""
-    instance = 12
+    instance = 19  # no other test runs a PX4 with this number (their ports would clash)
     px4 = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     px4.bind(("127.0.0.1", 14580 + instance))
     px4.settimeout(2.0)

@@ -335,6 +335,26 @@ def test_outputs_are_awaited_only_on_steps_px4s_rate_loop_runs() -> None:
     assert sim.outputs_due()
     sim._step = t // 2000 + 2  # 6 ms: longer than every recent gap, PX4 is late: wait
     assert sim.outputs_due()
+    # with actuator-set (its commands publish outputs too) 2 and 6 ms in turn: after a 2 ms gap
+    # the next comes at 6 ms, after a 6 ms gap at 2 ms
+    alt = HilSimulator(HilConfig(sensor_hz=500.0))
+    t = 4000
+    for k in range(40):
+        t += 2000 if k % 2 else 6000
+        alt._step = t // 2000 - 1
+        alt._take_outputs(mav.hil_actuator_controls_encode(t, [0.0] * 16, 128, 1))
+    assert alt._output_gaps_us[-1] == 2000
+    alt._step = t // 2000  # 2 ms after a 2 ms gap: not due
+    assert not alt.outputs_due()
+    alt._step = t // 2000 + 1  # 4 ms: not due
+    assert not alt.outputs_due()
+    alt._step = t // 2000 + 2  # 6 ms: due
+    assert alt.outputs_due()
+    t += 6000
+    alt._step = t // 2000 - 1
+    alt._take_outputs(mav.hil_actuator_controls_encode(t, [0.0] * 16, 128, 1))
+    alt._step = t // 2000  # 2 ms after a 6 ms gap: due
+    assert alt.outputs_due()
     every_step = HilSimulator(HilConfig())  # 250 Hz: outputs every step
     every_step._take_outputs(mav.hil_actuator_controls_encode(4000, [0.0] * 16, 128, 1))
     every_step._step = 1
