@@ -29,8 +29,8 @@ Rotor mapping: PX4 motor i (quad-X order) → paper rotor via ``PAPER_TO_PX4_MOT
 from __future__ import annotations
 
 import argparse
-import json
 import itertools
+import json
 import math
 import random
 import select
