@@ -570,7 +570,7 @@ class HilSimulator:
         half_step = 500_000 / self.config.sensor_hz
         gaps = self._output_gaps_us
         last = gaps[-1]
-        after_last = [b for a, b in zip(gaps, itertools.islice(gaps, 1, None)) if abs(a - last) < half_step]
+        after_last = [b for a, b in itertools.pairwise(gaps) if abs(a - last) < half_step]
         age = self.time_usec - self._last_output_us
         longer = [g for g in (after_last or gaps) if g > age - half_step]
         if not longer:
