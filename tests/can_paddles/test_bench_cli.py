@@ -127,6 +127,7 @@ def test_spin_runs_the_wheels_and_stops_safely(bench):
 
 def test_spin_stops_safely_on_ctrl_c(bench):
     b = bench(config=WATCHDOG_ON)
+    before = signal.getsignal(signal.SIGINT)  # Python's default, or SIG_IGN in a pytest-xdist worker
     b.hooks.append((0.6, lambda: signal.raise_signal(signal.SIGINT)))  # Ctrl-C during the spin
     code, out = b.run("spin", "1.0", "1.0", "--duration", "30", "--clear-errors")
     assert b.t_s < 2.0  # did not run the 30 s
@@ -134,7 +135,7 @@ def test_spin_stops_safely_on_ctrl_c(bench):
     assert code == 0
     assert b.pair.left.axis_state == AxisState.IDLE and b.pair.right.axis_state == AxisState.IDLE
     assert b.pair.left.input_vel_rev_s == 0.0
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handler restored
+    assert signal.getsignal(signal.SIGINT) is before  # handler restored
 
 
 def test_spin_stops_when_a_drive_leaves_closed_loop(bench):
