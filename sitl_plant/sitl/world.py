@@ -484,9 +484,11 @@ class SitlWorld:
                 self.counters.waits_ended_disarmed += 1
                 self._disarmed_wait = True
                 break
-            if need_can and self._can_peer_gone():
+            if (need_can or self._can_engaged) and self._can_peer_gone():
                 # The hub saw the companion hang up: it is gone, wait for neither channel
-                # until they deliver again.
+                # until they deliver again. Also when only its setpoint is awaited (killed
+                # between its wheel commands of one instant and its setpoint of the next):
+                # a companion that used the hub is dead once it has left it.
                 self._can_engaged = self._mav_engaged = need_can = need_mav = False
                 continue
             if now > deadline:

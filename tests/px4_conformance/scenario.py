@@ -55,6 +55,13 @@ def _mode_of(hb: Any) -> tuple[int, int, bool]:
     return ((hb.custom_mode >> 16) & 0xFF, (hb.custom_mode >> 24) & 0xFF, bool(hb.base_mode & 0x80))
 
 
+#: The loss items need the setpoint stream unbroken from the OFFBOARD entry until the mode is
+#: read: a gap of PX4's COM_OF_LOSS_T (1 s, its default on 1.13-1.15) is a loss. A driver
+#: descheduled for half of that on a loaded machine runs the item again, up to this often.
+STREAM_GAP_LIMIT_S = 0.5
+STREAM_ATTEMPTS = 3
+
+
 def _stream(t: Target) -> Callable[[float], None]:
     """Zero-rate setpoints, sent by ``advance`` and while a command's ack is awaited: a reader
     kept waiting on a loaded machine must not open a gap that PX4 takes for a lost signal."""
@@ -193,20 +200,28 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
         else (("COM_OBL_RC_ACT", 0), ("COM_OBL_RC_ACT", 5), ("COM_OBL_RC_ACT", 7))
     )
     loss = {}
+    restarts = 0
     for name, value in actions:
-        t.set_param(name, _int_bits(value), M.MAV_PARAM_TYPE_INT32)
-        t.advance(0.3, _stream(t))
-        entry = _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
-        t.advance(0.1, _stream(t))
-        armed = _arm_when_ready(t)
-        in_offboard = _mode_after(t, 1.0, stream=True)
-        lost = _mode_after(t, 2.0, stream=False)
-        back = _mode_back(t, in_offboard)
-        loss[f"{name}={value}"] = (entry, armed, in_offboard, lost, back)
-        _arm(t, False)
-        _set_mode(t, *HOLD)
-        t.advance(0.5)
+        for _attempt in range(STREAM_ATTEMPTS):
+            t.set_param(name, _int_bits(value), M.MAV_PARAM_TYPE_INT32)
+            t.advance(0.3, _stream(t))
+            t.reset_setpoint_gap()
+            entry = _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
+            t.advance(0.1, _stream(t))
+            armed = _arm_when_ready(t)
+            in_offboard = _mode_after(t, 1.0, stream=True)
+            streamed = t.max_setpoint_gap_s < STREAM_GAP_LIMIT_S
+            lost = _mode_after(t, 2.0, stream=False)
+            back = _mode_back(t, in_offboard)
+            loss[f"{name}={value}"] = (entry, armed, in_offboard, lost, back)
+            _arm(t, False)
+            _set_mode(t, *HOLD)
+            t.advance(0.5)
+            if streamed:
+                break
+            restarts += 1  # this driver was descheduled mid-stream: PX4 saw a loss it did not test
     out["loss"] = loss
+    out["loss_stream_restarts"] = restarts
     # --- auto-disarm: armed in OFFBOARD with zero thrust, no takeoff ---------------------------------
     t.set_param("COM_OBL_RC_ACT" if version[:2] >= (1, 14) else "COM_OBL_ACT", 0.0, M.MAV_PARAM_TYPE_INT32)
     t.advance(0.3, _stream(t))

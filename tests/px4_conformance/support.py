@@ -55,6 +55,9 @@ class Target:
         self.received: list[tuple[float, M.MAVLink_message]] = []
         self.stamps: list[float] = []
         """The autopilot's clock (s) at each of ``received``: see :meth:`clock`."""
+        self._last_setpoint_s: float | None = None
+        self.max_setpoint_gap_s = 0.0
+        """The longest time (s, :meth:`now`) between two setpoints since :meth:`reset_setpoint_gap`."""
 
     # --- clock ----------------------------------------------------------------------------
     def now(self) -> float:
@@ -150,7 +153,15 @@ class Target:
     def heartbeat(self, each: Callable[[float], None] | None = None) -> M.MAVLink_message | None:
         return self.wait_for("HEARTBEAT", lambda _m: True, 2.5, each)
 
+    def reset_setpoint_gap(self) -> None:
+        self._last_setpoint_s = None
+        self.max_setpoint_gap_s = 0.0
+
     def rates_setpoint(self, thrust: float = 0.0) -> None:
+        now = self.now()
+        if self._last_setpoint_s is not None:
+            self.max_setpoint_gap_s = max(self.max_setpoint_gap_s, now - self._last_setpoint_s)
+        self._last_setpoint_s = now
         mask = M.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
         self.send(
             self.mav.set_attitude_target_encode(
