@@ -6,6 +6,7 @@ as on a loaded machine (``scripts/test-under-load N`` does the same from the she
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import tempfile
@@ -15,6 +16,17 @@ import pytest
 from sitl_plant.sitl.procs import free_udp_port
 
 _BUSY: list[subprocess.Popen] = []
+
+#: A busy process (``python -c BUSY_LOOP PARENT_PID``): spins, and ends once its parent (the
+#: pytest session) has gone, also when that was killed before it could stop its busy processes
+#: (or before this one started: the parent's pid comes as an argument).
+BUSY_LOOP = (
+    "import os, sys\n"
+    "parent = int(sys.argv[1])\n"
+    "while os.getppid() == parent:\n"
+    "    for _ in range(200_000):\n"
+    "        pass\n"
+)
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -59,7 +71,7 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     if hasattr(session.config, "workerinput"):
         return  # with pytest-xdist the controller keeps the busy processes, not each worker
     for _ in range(n):
-        _BUSY.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+        _BUSY.append(subprocess.Popen([sys.executable, "-c", BUSY_LOOP, str(os.getpid())]))
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:

@@ -36,6 +36,7 @@ import random
 import select
 import signal
 import socket
+import statistics
 import sys
 import time
 from collections import deque
@@ -151,6 +152,12 @@ class HilConfig:
     """Outputs 1–4 carry the Offboard Actuator Set functions (−1..1), not motor functions (0..1)."""
     actuator_timeout_s: float = 0.1
     """Wall time to wait for an armed PX4's HIL_ACTUATOR_CONTROLS of a step before going on."""
+    attitude_timeout_s: float = 0.1
+    """Wall time to hold PX4's clock for an overdue ATTITUDE of the companion's stream
+    (:meth:`HilSimulator.attitude_overdue`) before going on."""
+    attitude_give_up: int = 3
+    """After this many such timeouts the stream is no longer waited for (a PX4 whose stream does
+    not come while its clock stands still must not cost a timeout per frame)."""
     companion_timeout_s: float = 5.0
     """Wall time to wait for the companion's setpoint after an ATTITUDE before going on: only
     a companion that has stopped answering (it ended, or died) reaches it, once, as the channel
@@ -329,6 +336,9 @@ class CompanionRelay:
         self.px4_armed = False
         self.forwarded = [0, 0]
         self.last_attitude_ms: int | None = None
+        self.attitude_gaps_ms: dict[int, int] = {}
+        """Gaps between successive forwarded ATTITUDEs on PX4's clock (time_boot_ms) → count."""
+        self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=64)
 
     def pump(self) -> None:
         """Forward everything pending, both ways (and knock on PX4 until it has answered)."""
@@ -347,7 +357,12 @@ class CompanionRelay:
                 mid = msg.get_msgId()
                 if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                     self.attitudes += 1
-                    self.last_attitude_ms = int(msg.time_boot_ms)
+                    ms = int(msg.time_boot_ms)
+                    if self.last_attitude_ms is not None:
+                        gap = ms - self.last_attitude_ms
+                        self.attitude_gaps_ms[gap] = self.attitude_gaps_ms.get(gap, 0) + 1
+                        self.recent_attitude_gaps_ms.append(gap)
+                    self.last_attitude_ms = ms
                 elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and msg.get_srcComponent() == 1:
                     self.px4_custom_mode = msg.custom_mode
                     self.px4_armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
@@ -379,6 +394,8 @@ class HilCounters:
     gps_sent: int = 0
     actuator_msgs: int = 0
     actuator_timeouts: int = 0
+    attitude_waits: int = 0
+    attitude_timeouts: int = 0
     companion_timeouts: int = 0
     non_finite_outputs: int = 0
     bad_frames: int = 0
@@ -420,6 +437,7 @@ class HilSimulator:
         """PX4's clock at the step in which an ATTITUDE reached the relay minus that ATTITUDE's
         time_boot_ms (ms) → steps: how old the companion's attitude is when it answers."""
         self.paced_steps = 0
+        self._attitude_timed_out_at: int | None = None
 
     @property
     def time_usec(self) -> int:
@@ -599,6 +617,44 @@ class HilSimulator:
                 socks += [self.relay.px4_sock, self.relay.comp_sock]
             select.select(socks, [], [], min(left, 0.01))
 
+    def attitude_overdue(self) -> bool:
+        """The companion's ATTITUDE stream is a frame behind: the step about to go to PX4
+        (``time_usec``) reaches the last ATTITUDE's time_boot_ms plus twice the stream's usual
+        gap (the commonest of the recent ones; 4 ms at 250 Hz), so the frame due between them
+        has not come. PX4's mavlink thread is not in PX4's lockstep: on a loaded machine it runs
+        late on PX4's clock and sends only the newest attitude, and the companion loses a control
+        period (seen under load on 1.15.2: 7 % of the gaps 8–16 ms). Not waited for: no stream
+        yet (fewer than 8 gaps), after a timeout until the next ATTITUDE, and for good after
+        ``attitude_give_up`` timeouts."""
+        r = self.relay
+        if r is None or r.last_attitude_ms is None or len(r.recent_attitude_gaps_ms) < 8:
+            return False
+        if self._attitude_timed_out_at == r.last_attitude_ms:
+            return False
+        if self.counters.attitude_timeouts >= self.config.attitude_give_up:
+            return False
+        usual = statistics.mode(r.recent_attitude_gaps_ms)
+        return usual > 0 and self.time_usec // 1000 >= r.last_attitude_ms + 2 * usual
+
+    def _wait_for_attitude(self) -> None:
+        """Hold PX4's clock while :meth:`attitude_overdue`, bounded by ``attitude_timeout_s``."""
+        r = self.relay
+        if r is None:
+            return
+        r.pump()
+        if not self.attitude_overdue():
+            return
+        self.counters.attitude_waits += 1
+        deadline = self.wall_clock() + self.config.attitude_timeout_s
+        while self.attitude_overdue():
+            left = deadline - self.wall_clock()
+            if left <= 0:
+                self.counters.attitude_timeouts += 1
+                self._attitude_timed_out_at = r.last_attitude_ms
+                return
+            r.wait_readable(min(left, 0.005))
+            r.pump()
+
     def _can_counts(self) -> tuple[int, ...]:
         if self.drives is None:
             return ()
@@ -666,6 +722,7 @@ class HilSimulator:
     def step(self) -> None:
         """One sensor step: sensors out, PX4's outputs in, physics for one sensor period."""
         self._pace()
+        self._wait_for_attitude()
         r = self.relay
         before = (r.attitudes, r.setpoints) if r is not None else (0, 0)
         can_before = self._can_counts()
@@ -874,6 +931,7 @@ def main(argv: list[str] | None = None) -> int:
                 "setpoints": relay.setpoints,
                 "paced_steps": sim.paced_steps,
                 "attitude_age_ms": dict(sorted(sim.attitude_age_ms.items())),
+                "attitude_gaps_ms": dict(sorted(relay.attitude_gaps_ms.items())),
             }
             relay.close()
         if drives is not None:

@@ -110,6 +110,21 @@ def _mode_back(t: Target, want: tuple[int, int, bool], limit_s: float = 5.0) -> 
             return mode
 
 
+def heartbeat_at_1hz(stamps_s: list[float]) -> bool:
+    """HEARTBEAT at a constant 1 Hz, from its arrivals on the autopilot's clock (s).
+
+    PX4 sends it as a stream (``mavlink_stream.cpp``, ``MavlinkStream::update``): one sent late
+    by less than half an interval keeps its schedule, so the next follows after two intervals
+    less the delay. With PX4's mavlink thread late on its own clock (a loaded machine), single
+    gaps run from 0.5 to 1.5 s while their mean stays 1 s. Judged: at least two gaps, median
+    0.7-1.3 s, mean 0.8-1.25 s, none under 0.4 s (PX4's 0.5 s less the stamp's error: the
+    arrival takes the newest boot time received before it)."""
+    gaps = [b - a for a, b in itertools.pairwise(stamps_s)]
+    if len(gaps) < 2:
+        return False
+    return 0.7 <= statistics.median(gaps) <= 1.3 and 0.8 <= statistics.fmean(gaps) <= 1.25 and min(gaps) > 0.4
+
+
 def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     # --- boot: heartbeats (and the companion's heartbeat for the watch, then silence) -------
@@ -123,8 +138,8 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
     t.advance(4.0, lambda _t: t.companion_heartbeat(), period_s=1.0)
     hbs = t.on_clock("HEARTBEAT", n0)  # on the autopilot's clock: a late reader does not shift it
     out["boot_mode"] = (first.custom_mode, first.base_mode)
-    gaps = [b[0] - a[0] for a, b in itertools.pairwise(hbs)]
-    out["heartbeat_1hz"] = bool(gaps) and 0.7 <= statistics.median(gaps) <= 1.3 and min(gaps) > 0.5
+    out["heartbeat_1hz"] = heartbeat_at_1hz([c for c, _ in hbs])
+    out["heartbeat_stamps_s"] = [round(c, 3) for c, _ in hbs]  # not compared: the reason shown
     out["boot_status"] = first.system_status
     # --- arming before the estimator settled --------------------------------------------------
     ts = t.now()
@@ -221,21 +236,28 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
                 break
             restarts += 1  # this driver was descheduled mid-stream: PX4 saw a loss it did not test
     out["loss"] = loss
-    out["loss_stream_restarts"] = restarts
     # --- auto-disarm: armed in OFFBOARD with zero thrust, no takeoff ---------------------------------
     t.set_param("COM_OBL_RC_ACT" if version[:2] >= (1, 14) else "COM_OBL_ACT", 0.0, M.MAV_PARAM_TYPE_INT32)
-    t.advance(0.3, _stream(t))
-    _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
-    t.advance(0.1, _stream(t))
-    out["autodisarm_armed"] = _arm_when_ready(t)
-    keep = lambda _t: t.rates_setpoint(0.0)  # noqa: E731
-    t.advance(8.0, keep)
-    hb8 = t.heartbeat(keep)
-    t.advance(4.0, keep)
-    hb12 = t.heartbeat(keep)
-    out["autodisarm"] = (
-        None if hb8 is None else bool(hb8.base_mode & 0x80),
-        None if hb12 is None else bool(hb12.base_mode & 0x80),
-    )
-    _arm(t, False)
+    for _attempt in range(STREAM_ATTEMPTS):
+        t.advance(0.3, _stream(t))
+        t.reset_setpoint_gap()
+        _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
+        t.advance(0.1, _stream(t))
+        out["autodisarm_armed"] = _arm_when_ready(t)
+        keep = lambda _t: t.rates_setpoint(0.0)  # noqa: E731
+        t.advance(8.0, keep)
+        hb8 = t.heartbeat(keep)
+        t.advance(4.0, keep)
+        hb12 = t.heartbeat(keep)
+        out["autodisarm"] = (
+            None if hb8 is None else bool(hb8.base_mode & 0x80),
+            None if hb12 is None else bool(hb12.base_mode & 0x80),
+        )
+        streamed = t.max_setpoint_gap_s < STREAM_GAP_LIMIT_S
+        _arm(t, False)
+        _set_mode(t, *HOLD)
+        if streamed:
+            break
+        restarts += 1  # as above: a descheduled driver, not PX4's auto-disarm
+    out["loss_stream_restarts"] = restarts
     return out

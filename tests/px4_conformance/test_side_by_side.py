@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_plant.px4 import ftp
 from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
 
-from .scenario import observe
+from .scenario import heartbeat_at_1hz, observe
 from .support import Px4Target, StandInTarget
 
 M = mavlink
@@ -142,14 +142,16 @@ ITEMS = (
 @pytest.mark.parametrize("item", ITEMS)
 def test_same_outcome(version, item):
     px4, standin = both(version)
-    assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}"
+    why = f" (PX4's heartbeats at {px4['heartbeat_stamps_s']} s)" if item == "heartbeat_1hz" else ""
+    assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}{why}"
 
 
 @pytest.mark.parametrize("version", [v for v in VERSIONS if vtuple(v) >= (1, 14, 0)])
 def test_same_arming_refusal_in_offboard_without_signal(version):
     px4, standin = both(version)
     for item in ("arm_offboard_no_signal", "arm_no_signal_text"):
-        assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}"
+        why = f" (PX4's heartbeats at {px4['heartbeat_stamps_s']} s)" if item == "heartbeat_1hz" else ""
+    assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}{why}"
 
 
 @pytest.mark.xfail(
@@ -222,3 +224,14 @@ def test_standin_outcomes_as_seen_on_px4(version):
             assert in_offboard == (6, 0, True) and lost == fallback and back == (6, 0, True)
         assert s["hold_disarmed"] == M.MAV_RESULT_ACCEPTED
     assert s["autodisarm"] == (True, False)
+
+
+def test_heartbeat_judged_as_px4_schedules_it():
+    """The 1 Hz judgment takes PX4's own stream schedule (a late heartbeat keeps the schedule:
+    1.45 s then 0.55 s) and refuses 2 Hz, a burst on change, and too few heartbeats."""
+    assert heartbeat_at_1hz([0.0, 1.0, 2.0, 3.0, 4.0])
+    assert heartbeat_at_1hz([0.0, 1.0, 2.45, 3.0, 4.0, 5.0])
+    assert not heartbeat_at_1hz([0.0, 0.5, 1.0, 1.5, 2.0, 2.5])
+    assert not heartbeat_at_1hz([0.0, 1.0, 1.1, 2.0, 3.0])
+    assert not heartbeat_at_1hz([0.0, 1.0])
+    assert not heartbeat_at_1hz([0.0, 2.0, 4.0, 6.0])

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import random
 import time
+from collections import deque
 from pathlib import Path
 
 import pytest
@@ -268,6 +269,10 @@ class _FakeRelay:
         self.setpoints = 0
         self.now = 100.0
         self.waits = 0
+        self.last_attitude_ms: int | None = None
+        self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=64)
+        self.arrival: tuple[float, int] | None = None
+        """(wall time, time_boot_ms) of the next ATTITUDE from PX4, taken by ``pump``."""
 
     def clock(self) -> float:
         return self.now
@@ -277,7 +282,56 @@ class _FakeRelay:
         self.now += timeout_s
 
     def pump(self) -> None:
-        pass
+        if self.arrival is not None and self.now >= self.arrival[0]:
+            ms = self.arrival[1]
+            if self.last_attitude_ms is not None:
+                self.recent_attitude_gaps_ms.append(ms - self.last_attitude_ms)
+            self.last_attitude_ms, self.arrival = ms, None
+
+
+def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
+    """PX4's mavlink thread is outside its lockstep: late on PX4's clock it skips frames. The
+    simulator holds the next sensor step while a frame of the companion's stream is overdue
+    (a usual gap past the one due), and goes on after ``attitude_timeout_s`` without it."""
+    sim = HilSimulator(HilConfig(sensor_hz=500.0))
+    relay = _FakeRelay()
+    sim.relay = relay  # type: ignore[assignment]
+    sim.wall_clock = relay.clock
+    relay.last_attitude_ms = 20
+    sim._step = 13  # PX4 at 28 ms
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_waits == 0  # no stream known yet
+    relay.recent_attitude_gaps_ms.extend([4] * 10)  # 250 Hz
+    sim._step = 11  # 24 ms: the frame of 24 ms may still come in this step
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_waits == 0
+    sim._step = 13  # 28 ms: the frame of 24 ms is a step late
+    relay.arrival = (relay.now + 0.003, 24)
+    start = relay.now
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_waits == 1 and relay.last_attitude_ms == 24
+    assert sim.counters.attitude_timeouts == 0 and relay.now - start < 0.01
+    sim._step = 15  # 32 ms, last 24 ms: due, and it never comes
+    start = relay.now
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_timeouts == 1
+    assert relay.now - start == pytest.approx(sim.config.attitude_timeout_s, abs=0.006)
+    waits = relay.waits
+    sim._step = 16
+    sim._wait_for_attitude()  # not again until the next ATTITUDE
+    assert relay.waits == waits and sim.counters.attitude_timeouts == 1
+    for k in range(2):  # two more timeouts, each after a new frame
+        relay.arrival = (relay.now, 36 + 4 * k)
+        relay.pump()
+        sim._step = (relay.last_attitude_ms + 8) // 2 - 1
+        sim._wait_for_attitude()
+    assert sim.counters.attitude_timeouts == sim.config.attitude_give_up == 3
+    relay.arrival = (relay.now, 44)
+    relay.pump()
+    sim._step = 30
+    waits = relay.waits
+    sim._wait_for_attitude()  # given up for good
+    assert relay.waits == waits
 
 
 def test_pacing_holds_px4_to_wall_time_only_while_the_companion_sends_no_setpoints() -> None:
