@@ -57,11 +57,15 @@ PX4_TEST_DIRS = ("tests/px4_conformance/", "tests/sitl_plant/px4sitl/")
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group the tests for pytest-xdist's ``loadgroup``: a module's tests stay together (its
-    module-scoped fixtures run once), and the PX4 SITL modules form one group."""
+    module-scoped fixtures run once), and the PX4 SITL modules form one group. The PX4 SITL
+    modules are ``realtime`` too: PX4 SIH runs on the wall clock, and in lockstep PX4's mavlink
+    thread still needs a core in time."""
     for item in items:
         path = item.nodeid.split("::", 1)[0]
-        group = "px4-sitl" if path.startswith(PX4_TEST_DIRS) else path
-        item.add_marker(pytest.mark.xdist_group(group))
+        px4 = path.startswith(PX4_TEST_DIRS)
+        item.add_marker(pytest.mark.xdist_group("px4-sitl" if px4 else path))
+        if px4:
+            item.add_marker(pytest.mark.realtime)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

@@ -87,6 +87,7 @@ def test_our_frames_decode_under_the_official_dbc():
             assert decoded[signal] == pytest.approx(float(getattr(payload, field))), (payload, signal)
 
 
+@pytest.mark.realtime
 def test_odrive_can_client_gets_version_iq_and_bus_voltage_from_the_emulated_drives():
     """The third-party client sends its requests (RTR, DLC 0) and waits for the answers: voltage,
     Iq and version come back. The client is real time (its own thread and 0.5 s timeouts), so the

@@ -19,6 +19,8 @@ from can_paddles.driver import PaddleDriver, PaddleDriverConfig
 from can_paddles.protocol import AxisError, AxisState
 from sitl_plant.odrive.cli import main
 
+pytestmark = pytest.mark.realtime  # the drives in another process, on the wall clock
+
 
 def wait_until(condition, driver=None, timeout_s=5.0, command=None):
     """Poll ``driver`` (and re-send ``command`` speeds) until ``condition()`` or timeout; returns it."""

@@ -151,6 +151,7 @@ def test_serial_link_actuator_set_profile_and_python_can_remote(tmp_path):
         assert "Traceback" not in text and "not properly shut down" not in text, log
 
 
+@pytest.mark.realtime
 def test_realtime_sitl_smoke(tmp_path):
     """Real time runs end to end and flies the whole mission on the autopilot's clock, never
     faster than real time. How many cycles the companion manages per wall second on a loaded

@@ -743,6 +743,7 @@ MISSION_S = 40.0
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
+@pytest.mark.realtime
 def test_a_5000_per_s_foreign_flood_is_counted_and_changes_nothing(tmp_path):
     """15,000 valid MAVLink frames from a foreign system (forged ATTITUDE, ARM commands) at
     5,000/s into the companion's port during a lockstep circle: every one that reaches the
