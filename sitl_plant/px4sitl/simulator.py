@@ -156,8 +156,9 @@ class HilConfig:
     """Wall time to hold PX4's clock for an overdue ATTITUDE of the companion's stream
     (:meth:`HilSimulator.attitude_overdue`) before going on."""
     attitude_give_up: int = 3
-    """After this many such timeouts the stream is no longer waited for (a PX4 whose stream does
-    not come while its clock stands still must not cost a timeout per frame)."""
+    """After this many such timeouts in a row (no hold that ended with the frame between them)
+    the stream is no longer waited for: a PX4 whose stream does not come while its clock stands
+    still must not cost a timeout per frame."""
     companion_timeout_s: float = 5.0
     """Wall time to wait for the companion's setpoint after an ATTITUDE before going on: only
     a companion that has stopped answering (it ended, or died) reaches it, once, as the channel
@@ -438,6 +439,7 @@ class HilSimulator:
         time_boot_ms (ms) → steps: how old the companion's attitude is when it answers."""
         self.paced_steps = 0
         self._attitude_timed_out_at: int | None = None
+        self._attitude_timeouts_in_a_row = 0
 
     @property
     def time_usec(self) -> int:
@@ -624,14 +626,17 @@ class HilSimulator:
         has not come. PX4's mavlink thread is not in PX4's lockstep: on a loaded machine it runs
         late on PX4's clock and sends only the newest attitude, and the companion loses a control
         period (seen under load on 1.15.2: 7 % of the gaps 8–16 ms). Not waited for: no stream
-        yet (fewer than 8 gaps), after a timeout until the next ATTITUDE, and for good after
-        ``attitude_give_up`` timeouts."""
+        yet (fewer than 8 gaps, or the companion not heard on the relay: PX4's boot and its
+        default stream are not the companion's), after a timeout until the next ATTITUDE, and
+        for good after ``attitude_give_up`` timeouts in a row."""
         r = self.relay
         if r is None or r.last_attitude_ms is None or len(r.recent_attitude_gaps_ms) < 8:
             return False
+        if r.forwarded[1] == 0:
+            return False
         if self._attitude_timed_out_at == r.last_attitude_ms:
             return False
-        if self.counters.attitude_timeouts >= self.config.attitude_give_up:
+        if self._attitude_timeouts_in_a_row >= self.config.attitude_give_up:
             return False
         usual = statistics.mode(r.recent_attitude_gaps_ms)
         return usual > 0 and self.time_usec // 1000 >= r.last_attitude_ms + 2 * usual
@@ -650,10 +655,12 @@ class HilSimulator:
             left = deadline - self.wall_clock()
             if left <= 0:
                 self.counters.attitude_timeouts += 1
+                self._attitude_timeouts_in_a_row += 1
                 self._attitude_timed_out_at = r.last_attitude_ms
                 return
             r.wait_readable(min(left, 0.005))
             r.pump()
+        self._attitude_timeouts_in_a_row = 0
 
     def _can_counts(self) -> tuple[int, ...]:
         if self.drives is None:

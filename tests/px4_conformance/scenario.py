@@ -243,7 +243,9 @@ def observe(t: Target, version: tuple[int, int, int]) -> dict[str, Any]:
         t.reset_setpoint_gap()
         _set_mode(t, OFFBOARD_MAIN, each=_stream(t))
         t.advance(0.1, _stream(t))
+        ts = t.now()
         out["autodisarm_armed"] = _arm_when_ready(t)
+        out["autodisarm_texts"] = sorted(set(t.texts(ts)))  # not compared: the reason shown
         keep = lambda _t: t.rates_setpoint(0.0)  # noqa: E731
         t.advance(8.0, keep)
         hb8 = t.heartbeat(keep)

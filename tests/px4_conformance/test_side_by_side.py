@@ -142,7 +142,11 @@ ITEMS = (
 @pytest.mark.parametrize("item", ITEMS)
 def test_same_outcome(version, item):
     px4, standin = both(version)
-    why = f" (PX4's heartbeats at {px4['heartbeat_stamps_s']} s)" if item == "heartbeat_1hz" else ""
+    why = ""
+    if item == "heartbeat_1hz":
+        why = f" (PX4's heartbeats at {px4['heartbeat_stamps_s']} s)"
+    elif item.startswith("autodisarm"):
+        why = f" (PX4's messages while arming: {px4['autodisarm_texts']})"
     assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}{why}"
 
 
@@ -150,8 +154,7 @@ def test_same_outcome(version, item):
 def test_same_arming_refusal_in_offboard_without_signal(version):
     px4, standin = both(version)
     for item in ("arm_offboard_no_signal", "arm_no_signal_text"):
-        why = f" (PX4's heartbeats at {px4['heartbeat_stamps_s']} s)" if item == "heartbeat_1hz" else ""
-    assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}{why}"
+        assert standin[item] == px4[item], f"{item}: PX4 {px4[item]!r}, stand-in {standin[item]!r}"
 
 
 @pytest.mark.xfail(

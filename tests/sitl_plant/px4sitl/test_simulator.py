@@ -302,6 +302,9 @@ def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
     sim._wait_for_attitude()
     assert sim.counters.attitude_waits == 0  # no stream known yet
     relay.recent_attitude_gaps_ms.extend([4] * 10)  # 250 Hz
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_waits == 0  # the companion not heard yet: PX4's own stream
+    relay.forwarded[1] = 1
     sim._step = 11  # 24 ms: the frame of 24 ms may still come in this step
     sim._wait_for_attitude()
     assert sim.counters.attitude_waits == 0
@@ -320,15 +323,21 @@ def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
     sim._step = 16
     sim._wait_for_attitude()  # not again until the next ATTITUDE
     assert relay.waits == waits and sim.counters.attitude_timeouts == 1
-    for k in range(2):  # two more timeouts, each after a new frame
-        relay.arrival = (relay.now, 36 + 4 * k)
+    relay.arrival = (relay.now, 36)
+    relay.pump()
+    sim._step = 21  # 44 ms: due, and it comes: the timeouts in a row start again
+    relay.arrival = (relay.now + 0.002, 40)
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_timeouts == 1 and relay.last_attitude_ms == 40
+    for k in range(3):  # three timeouts in a row, each after a new frame
+        relay.arrival = (relay.now, 44 + 4 * k)
         relay.pump()
         sim._step = (relay.last_attitude_ms + 8) // 2 - 1
         sim._wait_for_attitude()
-    assert sim.counters.attitude_timeouts == sim.config.attitude_give_up == 3
-    relay.arrival = (relay.now, 44)
+    assert sim.counters.attitude_timeouts == 4 and sim.config.attitude_give_up == 3
+    relay.arrival = (relay.now, 60)
     relay.pump()
-    sim._step = 30
+    sim._step = 34  # 70 ms: overdue, but given up
     waits = relay.waits
     sim._wait_for_attitude()  # given up for good
     assert relay.waits == waits
