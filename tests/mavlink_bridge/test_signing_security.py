@@ -34,7 +34,7 @@ from sitl_plant.px4 import (
 )
 from sitl_plant.sitl.procs import free_udp_port
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.realtime]  # a stand-in in a real-time thread
 
 GCS_SYSID = 255
 

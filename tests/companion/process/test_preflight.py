@@ -23,6 +23,8 @@ from sitl_plant.px4.runner import start_realtime_thread
 from sitl_plant.px4sitl.runner import ENV_VAR, Px4Sitl, Px4SitlBuild, list_builds
 from sitl_plant.px4sitl.simulator import HilConfig, HilSimulator, SimulatorThread
 
+pytestmark = pytest.mark.realtime  # a stand-in in a real-time thread
+
 V115 = (1, 15, 2)
 V113 = (1, 13, 3)
 #: Defaults of a stock PX4 1.15 none_iris SITL (its airframe file and parameters.json).

@@ -25,7 +25,7 @@ from sitl_plant.px4 import (
 )
 from sitl_plant.sitl.procs import free_udp_port
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = [pytest.mark.timeout(120), pytest.mark.realtime]  # a stand-in in a real-time thread
 
 
 #: What ``cdr-companion preflight --apply`` sets on a default PX4 for these profiles.

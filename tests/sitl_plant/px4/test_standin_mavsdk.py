@@ -23,7 +23,7 @@ from mavsdk.asyncio.plugins.offboard import AttitudeRate, OffboardAsync  # noqa:
 from mavsdk.asyncio.plugins.param import ParamAsync  # noqa: E402
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync  # noqa: E402
 
-pytestmark = pytest.mark.timeout(60)
+pytestmark = [pytest.mark.timeout(60), pytest.mark.realtime]  # a stand-in in a real-time thread
 
 
 async def first(gen, predicate=lambda _x: True, timeout_s=10.0):
