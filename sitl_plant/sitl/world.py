@@ -510,6 +510,12 @@ class SitlWorld:
                 if not mav_ok:
                     self.standin.drain()  # same instant; the receive after the wait runs the rest
             elif need_mav and not mav_ok:
+                if self._can_engaged and self.drives is not None:
+                    # The hub sees a peer hang up only when it reads from it: read what is
+                    # pending (same instant), so a killed companion's hang-up ends this wait
+                    # now, not after peer_timeout_s, while the autopilot's clock and its
+                    # heartbeat stand still and a restarted companion hears none.
+                    self.drives.receive(t)
                 self.standin.wait_for_setpoints(mav_before, wait)
             else:
                 time.sleep(0.0001)

@@ -31,7 +31,6 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl_plant.px4 import Px4StandIn, Px4StandInConfig, UdpEndpointConfig, VehicleTelemetry
 from sitl_plant.px4sitl.runner import Px4Ports, Px4Sitl, find_build
 from sitl_plant.px4sitl.simulator import GeoOrigin, SensorNoise, isa_pressure_hpa, isa_temperature_c
-from sitl_plant.sitl.procs import free_udp_port
 
 M = mavlink
 COMPANION = (1, 191)
@@ -194,9 +193,9 @@ class StandInTarget(Target):
     kind = "standin"
 
     def __init__(self, version: tuple[int, int, int], dt_s: float = 0.004) -> None:
-        port = free_udp_port()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        sock.bind(("127.0.0.1", port))
+        sock.bind(("127.0.0.1", 0))  # bound at once: a port probed free can be taken meanwhile
+        port = int(sock.getsockname()[1])
         sock.setblocking(False)
         self.standin = Px4StandIn(
             Px4StandInConfig(onboard_udp=UdpEndpointConfig(0, port), gcs_udp=None, px4_version=version)
