@@ -455,6 +455,7 @@ class SitlWorld:
         if self.standin.armed:
             self._disarm_commands_armed = self.standin.counters.disarm_commands
         t_mav = None
+        gone = False
         while True:
             mav_ok = self.standin.setpoints_received > mav_before
             if mav_ok and t_mav is None:
@@ -490,6 +491,7 @@ class SitlWorld:
                 # between its wheel commands of one instant and its setpoint of the next):
                 # a companion that used the hub is dead once it has left it.
                 self._can_engaged = self._mav_engaged = need_can = need_mav = False
+                gone = True
                 continue
             if now > deadline:
                 if len(self.counters.timeout_physics_times_s) < 100:
@@ -522,6 +524,12 @@ class SitlWorld:
         if self.drives is not None:
             self.drives.step(t)  # whatever else came with the answer
         self._request = self.standin.receive(t, self._telemetry)
+        if gone:
+            # Its last answer may have come with the hang-up: a channel of a companion that
+            # has gone is not waited for (with no CAN peer left, no hang-up would end the wait).
+            if self.drives is not None:
+                self._can_after_wait = None
+            return
         # A channel that delivered is waited for from the next ATTITUDE on.
         self._mav_engaged = self.standin.setpoints_received > mav_before or self._mav_engaged
         if self.drives is not None:

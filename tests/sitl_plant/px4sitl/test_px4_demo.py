@@ -70,12 +70,27 @@ def fly_both_profiles(version: str, tmp: pytest.TempPathFactory) -> dict[str, di
     for profile, instance in (("actuator-set", 12), ("rates", 13)):
         out = tmp.mktemp(f"demo-{profile}-{version}")
         runs[profile] = (start_demo(version, profile, instance, out), out)
-    summaries = {}
-    for profile, (proc, out) in runs.items():
-        code, summary, text = finish_demo(proc, out)
-        assert summary.get("flown"), f"{profile} on {version}: exit {code}:\n{text[-3000:]}"
-        summaries[profile] = summary
-    return summaries
+    # Both finish before either is judged: a run left going would hold its PX4 instance's
+    # ports when the next version's pair starts on them.
+    done = {profile: (finish_demo(proc, out), out) for profile, (proc, out) in runs.items()}
+    failed = [
+        f"{profile} on {version}: exit {code}:\n{text[-3000:]}{_logs_tail(out)}"
+        for profile, ((code, summary, text), out) in done.items()
+        if not summary.get("flown")
+    ]
+    assert not failed, "\n".join(failed)
+    return {profile: summary for profile, ((_, summary, _), _) in done.items()}
+
+
+def _logs_tail(out: Path, lines: int = 15) -> str:
+    """The last lines of the companion's and the simulator's logs (what a failure shows)."""
+    text = ""
+    for name in ("companion.log", "sim.log"):
+        path = out / name
+        if path.exists():
+            tail = path.read_text(errors="replace").splitlines()[-lines:]
+            text += f"\n--- {name} (last {len(tail)} lines)\n" + "\n".join(tail)
+    return text
 
 
 @pytest.fixture(scope="module")

@@ -559,8 +559,14 @@ def _wait_log(rig: Rig, path: Path, text: str, stall_s: float = SETUP_STALL_FACT
     wall seconds of nothing: a dead-process guard, not a behaviour timer)."""
     since = time.monotonic()
     while text not in (path.read_text() if path.exists() else ""):
-        assert rig.plant.poll() is None, (rig.out / "plant.log").read_text()[-2000:]
-        assert time.monotonic() - since < stall_s, f"{text!r} never in {path.name}"
+        if rig.plant.poll() is not None or time.monotonic() - since >= stall_s:
+            summary = rig.out / "plant_summary.json"
+            world = json.loads(summary.read_text()).get("world") if summary.exists() else None
+            log = path.read_text()[-1500:] if path.exists() else "(none)"
+            raise AssertionError(
+                f"{text!r} never in {path.name} (plant exit {rig.plant.poll()}):\n{log}\n"
+                f"plant: {(rig.out / 'plant.log').read_text()[-1500:]}\nworld: {world}"
+            )
         time.sleep(0.05)
 
 

@@ -11,7 +11,8 @@ import time
 from can_paddles.bus import open_bus
 from can_paddles.protocol import CanSimpleCodec, SetInputVel
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
-from mavlink_bridge.profiles import RotorSetpoint, SetpointProfile
+from mavlink_bridge.profiles import RateSetpoint, SetpointProfile
+from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.odrive.emulated import EmulatedDrivePair
 from sitl_plant.px4 import Px4StandIn, Px4StandInConfig, UdpEndpointConfig
 from sitl_plant.sitl.procs import free_udp_port
@@ -23,9 +24,13 @@ class ScriptedCompanion(threading.Thread):
     frame on the bus is one the test accounts for), then the setpoint. The setpoint goes last so
     that the plant's wait for it covers the wheel frames of the same answer (each channel keeps
     its order; the plant cannot order a CAN frame against a UDP datagram): the whole answer is
-    in when the wait ends, whatever the threads' timing. At the ATTITUDE ``resend_at`` it sends
+    in when the wait ends, whatever the threads' timing. After ``arm_at`` answers it arms and
+    asks for OFFBOARD (as an operator would), so the world's lockstep engages at the physics
+    epoch, not by the timing of an answer before it. At the ATTITUDE ``resend_at`` it sends
     the previous wheel command again first (as a driver's resend after a stall). Then it hangs
     up (closes its CAN connection and its MAVLink link)."""
+
+    arm_at = 10
 
     def __init__(self, port: int, hub: str, cycles: int, resend_at: int, settled_at: int) -> None:
         super().__init__(daemon=True)
@@ -42,7 +47,7 @@ class ScriptedCompanion(threading.Thread):
     def run(self) -> None:
         link = AutopilotLink(
             AutopilotLinkConfig(
-                link=f"udpin://127.0.0.1:{self.port}", own_compid=191, profile=SetpointProfile.ACTUATOR_LEGACY
+                link=f"udpin://127.0.0.1:{self.port}", own_compid=191, profile=SetpointProfile.RATES
             )
         )
         bus = open_bus(f"unixcan:{self.hub}")
@@ -53,15 +58,21 @@ class ScriptedCompanion(threading.Thread):
                 return
             link.request_streams()
             deadline = time.monotonic() + 60.0  # a dead-plant guard, not a behaviour timer
+            arm = mode = None
             while self.answered < self.cycles and time.monotonic() < deadline:
                 link.connection.wait_readable(0.01)
                 link.service()
+                # OFFBOARD, then arm (disarmed, PX4 refuses to arm in a manual mode without RC)
+                if self.answered >= self.arm_at and (mode is None or (mode.done and not mode.accepted)):
+                    mode = link.request_mode(OFFBOARD)
+                if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
+                    arm = link.request_arm()
                 for _ in link.fresh_attitude[-1:]:
                     speed = 0.01 * self.answered
                     if self.answered == self.resend_at:
                         self._wheels(bus, codec, speed - 0.01)  # the previous command again
                     self._wheels(bus, codec, speed)
-                    link.send_setpoint(RotorSetpoint((0.1, 0.1, 0.1, 0.1)))
+                    link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * self.answered))
                     self.answered += 1
         finally:
             bus.shutdown()  # the hang-up the plant's hub sees
@@ -69,24 +80,28 @@ class ScriptedCompanion(threading.Thread):
 
 
 def test_lockstep_wait_answers_counts_a_resend_and_sees_the_hang_up():
-    """Until both channels have delivered once, the world paces in real time and the
-    script's answers land at wall-clock instants (a late first answer may count as a resend
-    there); from then on each wait takes one whole answer. The claim on the resend is
-    therefore counted from ``settled_at`` answers on, long after both channels engaged."""
+    """Before the physics epoch the world paces in real time and the script's answers land at
+    wall-clock instants (a late first answer may count as a resend there); from the epoch on
+    (armed in OFFBOARD) both channels are waited for and each wait takes one whole answer. The
+    claim on the resend is therefore counted from ``settled_at`` answers on. The last answer
+    comes with the hang-up: neither channel is waited for after it (no peer timeout)."""
     port, hub = free_udp_port(), f"@cdr-test-world-{os.getpid()}-{time.monotonic_ns()}"
-    standin = Px4StandIn(Px4StandInConfig(onboard_udp=UdpEndpointConfig(0, port), gcs_udp=None))
+    standin = Px4StandIn(
+        Px4StandInConfig(onboard_udp=UdpEndpointConfig(0, port), gcs_udp=None, estimator_settle_s=0.0)
+    )
     drives = EmulatedDrivePair(open_bus(f"unixcan:{hub},listen=true"))
     world = SitlWorld(WorldConfig(lockstep=True, io_every_steps=4, peer_timeout_s=30.0), standin, drives)
     companion = ScriptedCompanion(port, hub, cycles=300, resend_at=200, settled_at=100)
     companion.start()
     t0 = time.monotonic()
-    extra_settled = None
+    extra_settled = engaged = None
     try:
         while companion.is_alive() or time.monotonic() - t0 < 1.0:
             world.step()
             world.pace()
             if extra_settled is None and companion.answered >= companion.settled_at:
                 extra_settled = world.counters.extra_wheel_frames
+                engaged = (world.physics_running, world._mav_engaged, world._can_engaged)
             assert time.monotonic() - t0 < 120.0, "the world stalled"
         for _ in range(200):  # after the hang-up: nothing to wait for, real-time pacing
             world.step()
@@ -102,10 +117,12 @@ def test_lockstep_wait_answers_counts_a_resend_and_sees_the_hang_up():
         f"({extra_settled} before {companion.settled_at} answers), wall {wall:.1f} s"
     )
     assert companion.error is None and companion.answered == 300
+    assert standin.counters.setpoints_received == 300  # every answer's setpoint was taken
     assert c.lockstep_waits >= 300
     assert c.lockstep_timeouts_mavlink == 0 and c.lockstep_timeouts_can == 0  # the hub saw the hang-up
     assert wall < world.config.peer_timeout_s  # not one peer timeout was waited out
     assert extra_settled is not None
+    assert engaged == (True, True, True)  # armed in OFFBOARD: both channels waited for
     assert c.extra_wheel_frames - extra_settled == 2  # the one resend, on both sides
     assert not world._mav_engaged and not world._can_engaged
 
