@@ -79,6 +79,15 @@ def is_setpoint(msg: Any) -> bool:
     return mid in SETPOINT_IDS
 
 
+def is_disarm_command(msg: Any) -> bool:
+    """MAV_CMD_COMPONENT_ARM_DISARM with param1 0 (disarm, forced or not)."""
+    return bool(
+        msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_LONG
+        and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
+        and msg.param1 == 0.0
+    )
+
+
 TRUTH_COLUMNS = (
     "px4_time_s",
     "x",
@@ -333,6 +342,10 @@ class CompanionRelay:
         self._from_comp.robust_parsing = True
         self.attitudes = 0
         self.setpoints = 0
+        self.disarm_commands = 0
+        self.disarm_pending = False
+        """The companion commanded a disarm and has sent no setpoint since (its safe stop waits
+        for the HEARTBEAT that confirms it and sends none meanwhile)."""
         self.px4_custom_mode: int | None = None
         self.px4_armed = False
         self.forwarded = [0, 0]
@@ -377,6 +390,10 @@ class CompanionRelay:
             for msg in self._from_comp.parse_buffer(data) or []:
                 if is_setpoint(msg):
                     self.setpoints += 1
+                    self.disarm_pending = False
+                elif is_disarm_command(msg):
+                    self.disarm_commands += 1
+                    self.disarm_pending = True
 
     def wait_readable(self, timeout_s: float) -> None:
         select.select([self.px4_sock, self.comp_sock], [], [], timeout_s)
@@ -398,6 +415,7 @@ class HilCounters:
     attitude_waits: int = 0
     attitude_timeouts: int = 0
     companion_timeouts: int = 0
+    waits_ended_disarm: int = 0
     non_finite_outputs: int = 0
     bad_frames: int = 0
     px4_armed_steps: int = 0
@@ -682,16 +700,20 @@ class HilSimulator:
             return  # no ATTITUDE out, or the companion has not started
 
         def mav_ok() -> bool:
-            return r.setpoints > setpoints_before or not self._companion_engaged
+            # A disarm command answers too: the companion's safe stop sends no setpoint until
+            # the HEARTBEAT confirms the disarm, and that needs PX4's clock to run (a wait held
+            # it companion_timeout_s, and PX4 acknowledged the disarm after the companion had
+            # given up on it). PX4 is then paced in real time (``_pace``).
+            return r.setpoints > setpoints_before or not self._companion_engaged or r.disarm_pending
 
         def can_ok() -> bool:
             if self.drives is None or not self._can_engaged:
                 return True
             return all(a > b for a, b in zip(self._can_counts(), can_before, strict=True))
 
-        deadline = time.monotonic() + self.config.companion_timeout_s
+        deadline = self.wall_clock() + self.config.companion_timeout_s
         while not (mav_ok() and can_ok()):
-            left = deadline - time.monotonic()
+            left = deadline - self.wall_clock()
             if left <= 0:
                 self.counters.companion_timeouts += 1
                 self._companion_engaged = self._companion_engaged and r.setpoints > setpoints_before
@@ -702,6 +724,8 @@ class HilSimulator:
             else:
                 r.wait_readable(min(left, 0.005))
             r.pump()
+        if r.disarm_pending:
+            self.counters.waits_ended_disarm += 1
         if r.setpoints > setpoints_before:
             self._companion_engaged = True
         if self.drives is not None and all(
@@ -711,9 +735,10 @@ class HilSimulator:
 
     def _pace(self) -> None:
         """Hold PX4's clock to ``pace_real_time_factor`` × wall time while the companion is heard
-        on the relay but not yet answering each ATTITUDE with a setpoint (see ``HilConfig``)."""
+        on the relay but not yet answering each ATTITUDE with a setpoint (see ``HilConfig``), or
+        has commanded a disarm and sent no setpoint since."""
         r = self.relay
-        if r is None or r.forwarded[1] == 0 or r.setpoints > 0:
+        if r is None or r.forwarded[1] == 0 or (r.setpoints > 0 and not r.disarm_pending):
             self._pace_anchor = None
             return
         t = self.time_usec * 1e-6
@@ -903,7 +928,15 @@ def main(argv: list[str] | None = None) -> int:
         if a.truth_log:
             sim.open_truth_log(a.truth_log)
     except (OSError, ValueError) as e:
-        print(f"cdr-px4-sim: {e}", file=sys.stderr)
+        where = f"instance {a.instance}: " if isinstance(e, OSError) else ""
+        print(f"cdr-px4-sim: {where}{e}", file=sys.stderr)
+        for close in (
+            relay.close if relay else None,
+            bus.shutdown if bus else None,
+            server.stop if server else None,
+        ):
+            if close is not None:
+                close()
         return 2
     stop = False
 
@@ -936,6 +969,7 @@ def main(argv: list[str] | None = None) -> int:
             summary["relay"] = {
                 "attitudes": relay.attitudes,
                 "setpoints": relay.setpoints,
+                "disarm_commands": relay.disarm_commands,
                 "paced_steps": sim.paced_steps,
                 "attitude_age_ms": dict(sorted(sim.attitude_age_ms.items())),
                 "attitude_gaps_ms": dict(sorted(relay.attitude_gaps_ms.items())),

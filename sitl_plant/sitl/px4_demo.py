@@ -400,7 +400,10 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     ][-12:]
     t0 = mission_t0(out / "flight.csv")
     if t0 is None:
-        raise RuntimeError(f"the companion never entered its mission; see {out / 'companion.log'}")
+        raise RuntimeError(
+            f"the companion never entered its mission ({_last_words(out / 'companion.log')}); "
+            f"see {out / 'companion.log'}"
+        )
     comp = json.loads((out / "companion_summary.json").read_text())
     spin0 = comp.get("spinup_start_autopilot_s")
     spinup = max(t0 - float(spin0), 0.0) if spin0 is not None else 0.0
@@ -424,11 +427,22 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         link="udp",
         wall_time_s=time.monotonic() - t_start,
         companion_state=comp.get("state"),
+        companion_stop=comp.get("stop"),
         mission_cycles=comp.get("mission_cycles"),
         simulator=simsum.get("counters"),
         **result,
     )
     return summary
+
+
+def _last_words(log: Path) -> str:
+    """The companion log's last warning or error (else its last line): why it stopped."""
+    lines = log.read_text(errors="replace").splitlines() if log.exists() else []
+    for ln in reversed(lines):
+        for level in (" ERROR ", " WARNING ", " CRITICAL "):
+            if level in ln:
+                return ln.split(level, 1)[1].strip()
+    return lines[-1].strip() if lines else "no log"
 
 
 def _param(text: str) -> tuple[str, int | float]:

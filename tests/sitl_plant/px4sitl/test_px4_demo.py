@@ -161,6 +161,18 @@ def test_px4_demo_keeps_the_yaw_rate_limit(case: str, request: pytest.FixtureReq
     assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s"
 
 
+@pytest.mark.parametrize("case", CASES)
+def test_px4_demo_ends_with_px4_disarmed_by_the_companions_safe_stop(
+    case: str, request: pytest.FixtureRequest
+) -> None:
+    """At the mission's end the companion's safe stop commands the disarm and PX4 confirms it:
+    PX4's lockstep clock runs while the companion waits for that (it answers no ATTITUDE then)."""
+    s = flight(case, request)
+    stop = s["companion_stop"]
+    assert stop["action"] == "disarm" and stop["confirmed"], stop
+    assert any("Disarmed by external command" in ln for ln in s["px4_log"]), s["px4_log"]
+
+
 def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(
     flights_1_15: dict[str, dict[str, Any]],
 ) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import random
+import socket
 import time
 from collections import deque
 from pathlib import Path
@@ -22,6 +23,7 @@ from sitl_plant.px4sitl.simulator import (
     BARO_BITS,
     GYRO_BITS,
     MAG_BITS,
+    CompanionRelay,
     GeoOrigin,
     HilConfig,
     HilSimulator,
@@ -267,12 +269,16 @@ class _FakeRelay:
     def __init__(self) -> None:
         self.forwarded = [0, 0]
         self.setpoints = 0
+        self.attitudes = 0
+        self.disarm_pending = False
         self.now = 100.0
         self.waits = 0
         self.last_attitude_ms: int | None = None
         self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=64)
         self.arrival: tuple[float, int] | None = None
         """(wall time, time_boot_ms) of the next ATTITUDE from PX4, taken by ``pump``."""
+        self.disarm_at: float | None = None
+        """Wall time at which the companion's disarm command arrives, taken by ``pump``."""
 
     def clock(self) -> float:
         return self.now
@@ -282,6 +288,8 @@ class _FakeRelay:
         self.now += timeout_s
 
     def pump(self) -> None:
+        if self.disarm_at is not None and self.now >= self.disarm_at:
+            self.disarm_pending, self.disarm_at = True, None
         if self.arrival is not None and self.now >= self.arrival[0]:
             ms = self.arrival[1]
             if self.last_attitude_ms is not None:
@@ -364,6 +372,79 @@ def test_pacing_holds_px4_to_wall_time_only_while_the_companion_sends_no_setpoin
     waits = relay.waits
     sim._pace()
     assert sim.paced_steps == 6 and relay.waits == waits
+
+
+def test_a_companion_that_commanded_a_disarm_is_not_waited_for_and_px4_runs_in_real_time() -> None:
+    """The companion's safe stop sends no setpoint until PX4's HEARTBEAT confirms the disarm: a
+    wait for its answer would hold PX4's clock (companion_timeout_s), and PX4 would acknowledge
+    the disarm only after the companion had given up on it. Its next setpoint ends that."""
+    sim = HilSimulator(HilConfig())
+    relay = _FakeRelay()
+    sim.relay = relay  # type: ignore[assignment]
+    sim.wall_clock = relay.clock
+    relay.forwarded[1], relay.setpoints, relay.attitudes = 1, 100, 1
+    sim._companion_engaged = True
+    start = relay.now
+    sim._wait_for_companion(0, 100, ())  # an ATTITUDE went out, no setpoint came
+    assert relay.now - start == pytest.approx(sim.config.companion_timeout_s, abs=0.006)
+    sim._companion_engaged = True
+    relay.attitudes, relay.disarm_at = 2, relay.now + 0.003  # it answers with its disarm
+    start = relay.now
+    sim._wait_for_companion(1, 100, ())
+    assert relay.now - start < 0.01 and sim.counters.waits_ended_disarm == 1
+    assert sim.counters.companion_timeouts == 1  # the first wait's only
+    relay.attitudes = 3
+    waits = relay.waits
+    sim._wait_for_companion(2, 100, ())  # and is not waited for while it waits for the HEARTBEAT
+    assert relay.waits == waits and sim.counters.waits_ended_disarm == 2
+    start = relay.now
+    for _ in range(6):
+        sim._pace()
+        sim._step += 1
+    assert relay.now - start == pytest.approx(5 * 0.004, abs=1e-9)  # PX4 paced in real time
+    relay.disarm_pending = False  # a setpoint: it flies again (re-armed by the operator)
+    waits = relay.waits
+    sim._pace()
+    assert relay.waits == waits
+
+
+def test_the_relay_marks_a_disarm_command_until_the_next_setpoint() -> None:
+    """Parsed from the companion's datagrams (forwarded unchanged): disarm and forced disarm
+    count; arm, mode changes and stream requests do not; a setpoint clears the mark."""
+
+    relay = CompanionRelay(23, companion_port=9)  # above 9: binds a free port, PX4 not there
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+
+    def send(msg: object) -> None:
+        tx.sendto(msg.pack(mav), relay.comp_sock.getsockname())  # type: ignore[attr-defined]
+        deadline = time.monotonic() + 5.0
+        before = relay.forwarded[1]
+        while relay.forwarded[1] == before and time.monotonic() < deadline:
+            relay.wait_readable(0.05)
+            relay.pump()
+
+    def cmd(command: int, p1: float, p2: float = 0.0) -> object:
+        return mav.command_long_encode(1, 1, command, 0, p1, p2, 0, 0, 0, 0, 0)
+
+    try:
+        send(mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0.1, 0.5))
+        assert relay.setpoints == 1 and not relay.disarm_pending
+        for not_disarm in (
+            cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
+            cmd(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0),
+            cmd(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 31.0, 4000.0),
+        ):
+            send(not_disarm)
+        assert not relay.disarm_pending and relay.disarm_commands == 0
+        send(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
+        send(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0))
+        assert relay.disarm_pending and relay.disarm_commands == 2
+        send(mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0.1, 0.5))
+        assert not relay.disarm_pending and relay.setpoints == 2
+    finally:
+        tx.close()
+        relay.close()
 
 
 def test_outputs_are_awaited_only_on_steps_px4s_rate_loop_runs() -> None:
