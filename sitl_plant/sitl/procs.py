@@ -32,6 +32,7 @@ def console_command(name: str) -> list[str]:
     A measuring aid: cProfile slows every call."""
     prof_dir = os.environ.get("CDR_PROFILE_DIR")
     if prof_dir and name in CONSOLE_MODULES:
+        Path(prof_dir).mkdir(parents=True, exist_ok=True)  # the profile is written at exit
         out = str(Path(prof_dir) / f"{name}-{time.monotonic_ns()}.prof")
         if os.environ.get("CDR_PROFILE_CLOCK") == "cpu":
             return [sys.executable, "-m", "sitl_plant.sitl.cpuprofile", out, CONSOLE_MODULES[name]]

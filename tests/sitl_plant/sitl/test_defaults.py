@@ -30,3 +30,16 @@ def test_plant_cli_defaults_are_the_standin_defaults() -> None:
     assert plant.px4_version == standin.px4_version
     assert plant.com_obl_rc_act == standin.com_obl_rc_act
     assert plant.com_of_loss_t == standin.com_of_loss_t_s
+
+
+def test_profiling_runs_the_console_module_and_makes_its_directory(tmp_path, monkeypatch) -> None:
+    """With CDR_PROFILE_DIR the plant runs under the CPU-clock profiler, whose file is written
+    at exit: a directory that does not exist yet is made first (the profile was lost)."""
+    from sitl_plant.sitl.procs import console_command
+
+    prof = tmp_path / "not" / "there"
+    monkeypatch.setenv("CDR_PROFILE_DIR", str(prof))
+    monkeypatch.setenv("CDR_PROFILE_CLOCK", "cpu")
+    cmd = console_command("cdr-plant")
+    assert cmd[1:3] == ["-m", "sitl_plant.sitl.cpuprofile"] and cmd[3].startswith(str(prof / "cdr-plant-"))
+    assert prof.is_dir()
