@@ -52,6 +52,10 @@ def _plant_cmd(port: int, lockstep: bool, duration_s: float, summary: Path) -> l
         str(duration_s),
         "--summary-json",
         str(summary),
+        # The companion flies actuator-legacy (SET_ACTUATOR_CONTROL_TARGET), which PX4 took up
+        # to 1.13 only: the stand-in's default (1.14) ignores it and the companion never flew.
+        "--px4-version",
+        "1.13.3",
     ]
     return cmd + (["--lockstep"] if lockstep else [])
 
