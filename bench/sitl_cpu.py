@@ -25,6 +25,7 @@ from pathlib import Path
 
 from bench.common import Result, median
 from bench.loop_latency import _free_port, companion_cmd
+from sitl_plant.sitl.demo import _preflight_apply
 
 REPO = Path(__file__).resolve().parents[1]
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -37,7 +38,7 @@ def proc_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
 
 
-def _plant_cmd(port: int, lockstep: bool, duration_s: float, summary: Path) -> list[str]:
+def _plant_cmd(port: int, gcs_port: int, lockstep: bool, duration_s: float, summary: Path) -> list[str]:
     exe = Path(sys.executable).with_name("cdr-plant")
     base = [str(exe)] if exe.exists() else [sys.executable, "-m", "sitl_plant.sitl.plant_cli"]
     cmd = [
@@ -47,7 +48,7 @@ def _plant_cmd(port: int, lockstep: bool, duration_s: float, summary: Path) -> l
         "--mavlink-udp",
         f"0:{port}",
         "--gcs-udp",
-        "none",
+        f"0:{gcs_port}",
         "--duration",
         str(duration_s),
         "--summary-json",
@@ -62,12 +63,12 @@ def _plant_cmd(port: int, lockstep: bool, duration_s: float, summary: Path) -> l
 
 def _pair(rate_hz: float, lockstep: bool, mission_s: float, window=None) -> dict:
     tmp = Path(tempfile.mkdtemp(prefix="cdr-bench-sitl-"))
-    port = _free_port()
+    port, gcs_port = _free_port(), _free_port()
     psum, csum = tmp / "plant.json", tmp / "companion.json"
     # The children hold their own copies of the log descriptors; the parent's close after Popen.
     with open(tmp / "plant.out", "w") as p_out, open(tmp / "plant.log", "w") as p_err:
         plant = subprocess.Popen(
-            _plant_cmd(port, lockstep, mission_s + 30.0, psum), stdout=p_out, stderr=p_err, cwd=REPO
+            _plant_cmd(port, gcs_port, lockstep, mission_s + 30.0, psum), stdout=p_out, stderr=p_err, cwd=REPO
         )
     comp = None
     out: dict = {"logs": str(tmp)}
@@ -81,6 +82,9 @@ def _pair(rate_hz: float, lockstep: bool, mission_s: float, window=None) -> dict
                     ready = json.loads(line[6:])
         if ready is None:
             raise RuntimeError(f"cdr-plant did not start ({tmp})")
+        # As an operator sets the vehicle up before its first flight: the companion's pre-arm
+        # check refuses PX4's defaults (it never flew without this, and the bench timed out).
+        _preflight_apply(f"udpin://127.0.0.1:{gcs_port}", "actuator-legacy", tmp)
         with open(tmp / "companion.out", "w") as c_out, open(tmp / "companion.log", "w") as c_err:
             comp = subprocess.Popen(
                 companion_cmd(port, rate_hz, mission_s, csum, ["--can", ready["can_bus"], "--arm"]),
@@ -113,6 +117,7 @@ def _pair(rate_hz: float, lockstep: bool, mission_s: float, window=None) -> dict
     ps = json.loads(psum.read_text()) if psum.exists() else {}
     out.update(
         companion_state=cs.get("state"),
+        companion_stop=(cs.get("stop") or {}).get("reason"),
         mission_cycles=cs.get("mission_cycles"),
         deadline_misses=cs.get("deadline_misses"),
         physics_time_s=ps.get("physics_time_s"),
@@ -164,14 +169,16 @@ def run(quick: bool = False) -> list[Result]:
     for hz in (250.0, 500.0):
         d = _pair(hz, False, mission, window)
         share = d.get("cpu_share_of_one_core")
+        flew = bool(d.get("mission_cycles"))
+        refused = "" if flew else f"; the companion did not fly: {d.get('companion_stop')}"
         out.append(
             Result(
                 f"companion_cpu_{int(hz)}hz",
-                None if share is None else 100.0 * share,
+                None if share is None or not flew else 100.0 * share,
                 "% of one core",
                 "< 50 %",
                 note="cdr-companion vs real-time cdr-plant, /proc/PID/stat utime+stime (the value is "
-                "itself a ratio: CPU time over wall time)",
+                "itself a ratio: CPU time over wall time)" + refused,
                 details=d,
             )
         )
@@ -185,7 +192,8 @@ def run(quick: bool = False) -> list[Result]:
                     "< 1 %",
                     note=f"{misses} of {cycles} mission cycles over 2 ms; the goal is for an idle "
                     "machine (see the load average in the machine description)"
-                    + ("" if d.get("companion_finished") else "; the mission did not finish (stopped)"),
+                    + ("" if d.get("companion_finished") else "; the mission did not finish (stopped)")
+                    + refused,
                     details=d,
                 )
             )
