@@ -1,10 +1,12 @@
 """Benchmark 3: real-time loop latency over loopback UDP, and the bare UDP echo limit.
 
-Set-up: a stand-in-like sender in this process (one UDP socket; HEARTBEAT armed + OFFBOARD at
-1 Hz, COMMAND_ACK accepted for the companion's SET_MESSAGE_INTERVAL requests, ATTITUDE at
-250 Hz and LOCAL_POSITION_NED at 50 Hz on a wall-clock schedule) talks to the real
-``cdr-companion`` (a subprocess: ``--mavlink udpin://127.0.0.1:PORT --can none --mission
-circle --profile actuator-legacy``), which flies its mission (full FlightController each
+Set-up: a stand-in-like sender in this process (one UDP socket; HEARTBEAT at 1 Hz with the
+mode and arming the companion commanded, COMMAND_ACK accepted for every command, the answers
+the companion's pre-arm check needs: AUTOPILOT_VERSION of PX4 1.13.3 and its parameters as
+``cdr-companion preflight --apply`` leaves them; ATTITUDE at 250 Hz and LOCAL_POSITION_NED at
+50 Hz on a wall-clock schedule) talks to the real ``cdr-companion`` (a subprocess: ``--mavlink
+udpin://127.0.0.1:PORT --can none --mission circle --profile actuator-legacy --arm``), which
+enters OFFBOARD, arms and flies its mission (full FlightController each
 cycle). From the same socket, half a period later, the sender also sends the same ATTITUDE
 frame to a bare UDP echo (a Python subprocess: recvfrom → sendto, nothing else).
 
@@ -26,7 +28,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from bench.common import Result, percentile
 
@@ -73,18 +77,90 @@ def companion_cmd(port: int, rate_hz: float, duration_s: float, summary: Path, e
     ]
 
 
+#: The PX4 this bench's autopilot plays: the last that takes actuator-legacy setpoints.
+PX4_VERSION = (1, 13, 3)
+
+
+def fit_params() -> Any:
+    """PX4 1.13.3's parameters as the stand-in holds them (``sitl_plant.px4``), with what
+    ``cdr-companion preflight --apply`` would set: the companion's pre-arm check passes on them."""
+    from companion.process.preflight import PreflightSettings, evaluate, required_params
+    from mavlink_bridge.profiles import SetpointProfile
+    from sitl_plant.px4.mixer import sitl_airframe_params
+    from sitl_plant.px4.params import ParamStore, default_specs
+
+    store = ParamStore(default_specs(PX4_VERSION), sitl_airframe_params(PX4_VERSION))
+    profile, settings = SetpointProfile.ACTUATOR_LEGACY, PreflightSettings()
+    names = required_params(profile, PX4_VERSION, settings)
+    values = {n: store.get(n) if store.has(n) else None for n in names}
+    for failure in evaluate(profile, PX4_VERSION, values, settings):
+        for name, value in failure.fix:
+            store.set(name, value)
+    return store
+
+
+@dataclass
+class FakeVehicle:
+    """Mode and arming as the HEARTBEAT reports them: disarmed in POSCTL until the companion
+    commands OFFBOARD and arms (it refuses a vehicle armed before its first setpoint)."""
+
+    mode: Any = None
+    armed: bool = False
+
+
+def answer_setup(mav: Any, msg: Any, params: Any, vehicle: FakeVehicle) -> list[Any]:
+    """What PX4 answers to the companion's set-up messages (as ``sitl_plant.px4.standin`` does):
+    COMMAND_ACK to every command (DO_SET_MODE and ARM_DISARM taken into ``vehicle``),
+    AUTOPILOT_VERSION when asked for it, PARAM_VALUE to a read by name. Empty for anything else."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    from mavlink_bridge.px4_modes import Px4Mode
+    from sitl_plant.px4 import messages as enc
+    from sitl_plant.px4.params import encode_param_value, param_id_text
+
+    mid = msg.get_msgId()
+    if mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
+        if msg.command == mavlink.MAV_CMD_DO_SET_MODE:
+            vehicle.mode = Px4Mode(int(msg.param2), int(msg.param3))
+        elif msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            vehicle.armed = msg.param1 == 1.0
+        out = [
+            mav.command_ack_encode(
+                msg.command, mavlink.MAV_RESULT_ACCEPTED, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        ]
+        if (
+            msg.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+            and int(msg.param1) == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+        ):
+            out.append(enc.autopilot_version(mav, PX4_VERSION, True, 1))
+        return out
+    if mid == mavlink.MAVLINK_MSG_ID_PARAM_REQUEST_READ:
+        name = param_id_text(msg.param_id)
+        spec = params.spec(name)
+        if spec is None:
+            return []
+        value = encode_param_value(params.get(name), spec.param_type)
+        return [
+            mav.param_value_encode(name.encode(), value, spec.param_type, len(params), params.index(name))
+        ]
+    return []
+
+
 def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
     from pymavlink.dialects.v20 import common as mavlink
 
-    from mavlink_bridge.px4_modes import OFFBOARD, base_mode_flags
+    from mavlink_bridge.px4_modes import POSCTL, base_mode_flags
 
+    params = fit_params()
+    vehicle = FakeVehicle(POSCTL)
     tmp = Path(tempfile.mkdtemp(prefix="cdr-bench-lat-"))
     port = _free_port()
     summary = tmp / "companion.json"
     # The child holds its own copies of the log descriptors; the parent's close at the block's end.
     with open(tmp / "companion.out", "w") as out, open(tmp / "companion.log", "w") as err:
         comp = subprocess.Popen(
-            companion_cmd(port, rate_hz, duration_s + 5.0, summary, ["--can", "none"]),
+            companion_cmd(port, rate_hz, duration_s + 5.0, summary, ["--can", "none", "--arm"]),
             stdout=out,
             stderr=err,
             cwd=REPO,
@@ -123,8 +199,8 @@ def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
                 hb = mav.heartbeat_encode(
                     mavlink.MAV_TYPE_QUADROTOR,
                     mavlink.MAV_AUTOPILOT_PX4,
-                    base_mode_flags(OFFBOARD, True),
-                    OFFBOARD.custom_mode,
+                    base_mode_flags(vehicle.mode, vehicle.armed),
+                    vehicle.mode.custom_mode,
                     mavlink.MAV_STATE_ACTIVE,
                 )
                 sock.sendto(hb.pack(mav), comp_addr)
@@ -168,17 +244,9 @@ def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
                 else:
                     for msg in parser.parse_buffer(data) or []:
                         mid = msg.get_msgId()
-                        if mid == mavlink.MAVLINK_MSG_ID_COMMAND_LONG:
-                            ack = mav.command_ack_encode(
-                                msg.command,
-                                mavlink.MAV_RESULT_ACCEPTED,
-                                0,
-                                0,
-                                msg.get_srcSystem(),
-                                msg.get_srcComponent(),
-                            )
-                            sock.sendto(ack.pack(mav), comp_addr)
-                        elif mid == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
+                        for answer in answer_setup(mav, msg, params, vehicle):
+                            sock.sendto(answer.pack(mav), comp_addr)
+                        if mid == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET:
                             if any(abs(c) > 1e-9 and c != -1.0 for c in msg.controls[:4]) and not in_mission:
                                 in_mission = True  # first non-idle setpoint: the mission runs
                             elif in_mission and measuring_from is None:
@@ -225,12 +293,16 @@ def measure(duration_s: float, rate_hz: float = 250.0) -> dict:
         "companion_skipped_attitude": comp_summary.get("skipped_attitude"),
         "companion_deadline_misses": comp_summary.get("deadline_misses"),
         "companion_state": comp_summary.get("state"),
+        "companion_stop": (comp_summary.get("stop") or {}).get("reason"),
         "logs": str(tmp),
     }
 
 
 def run(quick: bool = False) -> list[Result]:
     d = measure(30.0 if quick else 60.0)
+    flew = bool(d["answered_in_period"])
+    why = "" if flew else f"; the companion did not fly: {d['companion_stop']}"
+    worst = f"max {d['max_us']:.0f} us, " if d["max_us"] is not None else ""
     return [
         Result(
             "loop_latency_p50",
@@ -239,7 +311,7 @@ def run(quick: bool = False) -> list[Result]:
             "<= 2 x peer",
             "bare UDP echo, same socket, same run",
             d["echo_p50_us"],
-            note="ATTITUDE sent → rotor setpoint received, cdr-companion in MISSION",
+            note="ATTITUDE sent → rotor setpoint received, cdr-companion in MISSION" + why,
             details=d,
         ),
         Result(
@@ -249,7 +321,7 @@ def run(quick: bool = False) -> list[Result]:
             "<= 3 x peer",
             "bare UDP echo p99, same socket, same run",
             d["echo_p99_us"],
-            note=f"max {d['max_us']:.0f} us, deadline misses {d['deadline_misses']} of {d['frames_sent']}",
+            note=f"{worst}deadline misses {d['deadline_misses']} of {d['frames_sent']}" + why,
             details=d,
         ),
     ]
