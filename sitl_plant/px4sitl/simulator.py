@@ -36,7 +36,6 @@ import random
 import select
 import signal
 import socket
-import statistics
 import sys
 import time
 from collections import deque
@@ -161,9 +160,11 @@ class HilConfig:
     """Outputs 1–4 carry the Offboard Actuator Set functions (−1..1), not motor functions (0..1)."""
     actuator_timeout_s: float = 0.1
     """Wall time to wait for an armed PX4's HIL_ACTUATOR_CONTROLS of a step before going on."""
-    attitude_timeout_s: float = 0.1
+    attitude_timeout_s: float = 1.0
     """Wall time to hold PX4's clock for an overdue ATTITUDE of the companion's stream
-    (:meth:`HilSimulator.attitude_overdue`) before going on."""
+    (:meth:`HilSimulator.attitude_overdue`) before going on: a dead-thread guard. PX4's mavlink
+    thread got no core for up to 146 ms at a time in a suite run beside two busy processes, and
+    0.1 s timed out 6 times in the companion's 1 s rate check (185.6 Hz measured, refused)."""
     attitude_give_up: int = 3
     """After this many such timeouts in a row (no hold that ended with the frame between them)
     the stream is no longer waited for: a PX4 whose stream does not come while its clock stands
@@ -342,6 +343,8 @@ class CompanionRelay:
         self._from_comp.robust_parsing = True
         self.attitudes = 0
         self.setpoints = 0
+        self.attitude_interval_ms: float | None = None
+        """The ATTITUDE interval the companion asked PX4 for (SET_MESSAGE_INTERVAL), ms."""
         self.disarm_commands = 0
         self.disarm_pending = False
         """The companion commanded a disarm and has sent no setpoint since (its safe stop waits
@@ -352,7 +355,6 @@ class CompanionRelay:
         self.last_attitude_ms: int | None = None
         self.attitude_gaps_ms: dict[int, int] = {}
         """Gaps between successive forwarded ATTITUDEs on PX4's clock (time_boot_ms) → count."""
-        self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=64)
 
     def pump(self) -> None:
         """Forward everything pending, both ways (and knock on PX4 until it has answered)."""
@@ -375,7 +377,6 @@ class CompanionRelay:
                     if self.last_attitude_ms is not None:
                         gap = ms - self.last_attitude_ms
                         self.attitude_gaps_ms[gap] = self.attitude_gaps_ms.get(gap, 0) + 1
-                        self.recent_attitude_gaps_ms.append(gap)
                     self.last_attitude_ms = ms
                 elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and msg.get_srcComponent() == 1:
                     self.px4_custom_mode = msg.custom_mode
@@ -394,6 +395,13 @@ class CompanionRelay:
                 elif is_disarm_command(msg):
                     self.disarm_commands += 1
                     self.disarm_pending = True
+                elif (
+                    msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_LONG
+                    and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+                    and int(msg.param1) == mavlink.MAVLINK_MSG_ID_ATTITUDE
+                ):
+                    # param2: interval in µs; 0 = PX4's default rate, -1 = off
+                    self.attitude_interval_ms = msg.param2 / 1000.0 if msg.param2 > 0 else None
 
     def wait_readable(self, timeout_s: float) -> None:
         select.select([self.px4_sock, self.comp_sock], [], [], timeout_s)
@@ -639,25 +647,22 @@ class HilSimulator:
 
     def attitude_overdue(self) -> bool:
         """The companion's ATTITUDE stream is a frame behind: the step about to go to PX4
-        (``time_usec``) reaches the last ATTITUDE's time_boot_ms plus twice the stream's usual
-        gap (the commonest of the recent ones; 4 ms at 250 Hz), so the frame due between them
-        has not come. PX4's mavlink thread is not in PX4's lockstep: on a loaded machine it runs
-        late on PX4's clock and sends only the newest attitude, and the companion loses a control
-        period (seen under load on 1.15.2: 7 % of the gaps 8–16 ms). Not waited for: no stream
-        yet (fewer than 8 gaps, or the companion not heard on the relay: PX4's boot and its
-        default stream are not the companion's), after a timeout until the next ATTITUDE, and
-        for good after ``attitude_give_up`` timeouts in a row."""
+        (``time_usec``) reaches the last ATTITUDE's time_boot_ms plus twice the interval the
+        companion asked for (4 ms at 250 Hz), so the frame due between them has not come. PX4's
+        mavlink thread is not in PX4's lockstep: on a loaded machine it runs late on PX4's clock
+        and sends only the newest attitude, and the companion loses a control period (seen under
+        load on 1.15.2: 7 % of the gaps 8–16 ms). Not waited for: before the companion has asked
+        for the stream (PX4's boot and its default stream are not the companion's: on them the
+        frames need not come while PX4's clock stands), after a timeout until the next ATTITUDE,
+        and for good after ``attitude_give_up`` timeouts in a row."""
         r = self.relay
-        if r is None or r.last_attitude_ms is None or len(r.recent_attitude_gaps_ms) < 8:
-            return False
-        if r.forwarded[1] == 0:
+        if r is None or r.last_attitude_ms is None or r.attitude_interval_ms is None:
             return False
         if self._attitude_timed_out_at == r.last_attitude_ms:
             return False
         if self._attitude_timeouts_in_a_row >= self.config.attitude_give_up:
             return False
-        usual = statistics.mode(r.recent_attitude_gaps_ms)
-        return usual > 0 and self.time_usec // 1000 >= r.last_attitude_ms + 2 * usual
+        return self.time_usec // 1000 >= r.last_attitude_ms + 2 * r.attitude_interval_ms
 
     def _wait_for_attitude(self) -> None:
         """Hold PX4's clock while :meth:`attitude_overdue`, bounded by ``attitude_timeout_s``."""

@@ -7,7 +7,6 @@ import math
 import random
 import socket
 import time
-from collections import deque
 from pathlib import Path
 
 import pytest
@@ -274,7 +273,7 @@ class _FakeRelay:
         self.now = 100.0
         self.waits = 0
         self.last_attitude_ms: int | None = None
-        self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=64)
+        self.attitude_interval_ms: float | None = None
         self.arrival: tuple[float, int] | None = None
         """(wall time, time_boot_ms) of the next ATTITUDE from PX4, taken by ``pump``."""
         self.disarm_at: float | None = None
@@ -291,10 +290,7 @@ class _FakeRelay:
         if self.disarm_at is not None and self.now >= self.disarm_at:
             self.disarm_pending, self.disarm_at = True, None
         if self.arrival is not None and self.now >= self.arrival[0]:
-            ms = self.arrival[1]
-            if self.last_attitude_ms is not None:
-                self.recent_attitude_gaps_ms.append(ms - self.last_attitude_ms)
-            self.last_attitude_ms, self.arrival = ms, None
+            self.last_attitude_ms, self.arrival = self.arrival[1], None
 
 
 def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
@@ -308,11 +304,8 @@ def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
     relay.last_attitude_ms = 20
     sim._step = 13  # PX4 at 28 ms
     sim._wait_for_attitude()
-    assert sim.counters.attitude_waits == 0  # no stream known yet
-    relay.recent_attitude_gaps_ms.extend([4] * 10)  # 250 Hz
-    sim._wait_for_attitude()
-    assert sim.counters.attitude_waits == 0  # the companion not heard yet: PX4's own stream
-    relay.forwarded[1] = 1
+    assert sim.counters.attitude_waits == 0  # the companion has not asked: PX4's own stream
+    relay.attitude_interval_ms = 4.0  # it asked for 250 Hz
     sim._step = 11  # 24 ms: the frame of 24 ms may still come in this step
     sim._wait_for_attitude()
     assert sim.counters.attitude_waits == 0
@@ -410,7 +403,8 @@ def test_a_companion_that_commanded_a_disarm_is_not_waited_for_and_px4_runs_in_r
 
 def test_the_relay_marks_a_disarm_command_until_the_next_setpoint() -> None:
     """Parsed from the companion's datagrams (forwarded unchanged): disarm and forced disarm
-    count; arm, mode changes and stream requests do not; a setpoint clears the mark."""
+    count; arm, mode changes and stream requests do not; a setpoint clears the mark. The
+    ATTITUDE interval the companion asks for is kept (the overdue-frame hold's schedule)."""
 
     relay = CompanionRelay(23, companion_port=9)  # above 9: binds a free port, PX4 not there
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
@@ -437,6 +431,9 @@ def test_the_relay_marks_a_disarm_command_until_the_next_setpoint() -> None:
         ):
             send(not_disarm)
         assert not relay.disarm_pending and relay.disarm_commands == 0
+        assert relay.attitude_interval_ms is None  # message 31, not ATTITUDE (30)
+        send(cmd(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, 4000.0))
+        assert relay.attitude_interval_ms == 4.0
         send(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
         send(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0))
         assert relay.disarm_pending and relay.disarm_commands == 2
