@@ -36,6 +36,7 @@ import random
 import select
 import signal
 import socket
+import statistics
 import sys
 import time
 from collections import deque
@@ -160,7 +161,7 @@ class HilConfig:
     """Outputs 1–4 carry the Offboard Actuator Set functions (−1..1), not motor functions (0..1)."""
     actuator_timeout_s: float = 0.1
     """Wall time to wait for an armed PX4's HIL_ACTUATOR_CONTROLS of a step before going on."""
-    attitude_timeout_s: float = 1.0
+    attitude_timeout_s: float = 0.5
     """Wall time to hold PX4's clock for an overdue ATTITUDE of the companion's stream
     (:meth:`HilSimulator.attitude_overdue`) before going on: a dead-thread guard. PX4's mavlink
     thread got no core for up to 146 ms at a time in a suite run beside two busy processes, and
@@ -353,6 +354,7 @@ class CompanionRelay:
         self.px4_armed = False
         self.forwarded = [0, 0]
         self.last_attitude_ms: int | None = None
+        self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=16)
         self.attitude_gaps_ms: dict[int, int] = {}
         """Gaps between successive forwarded ATTITUDEs on PX4's clock (time_boot_ms) → count."""
 
@@ -377,6 +379,7 @@ class CompanionRelay:
                     if self.last_attitude_ms is not None:
                         gap = ms - self.last_attitude_ms
                         self.attitude_gaps_ms[gap] = self.attitude_gaps_ms.get(gap, 0) + 1
+                        self.recent_attitude_gaps_ms.append(gap)
                     self.last_attitude_ms = ms
                 elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT and msg.get_srcComponent() == 1:
                     self.px4_custom_mode = msg.custom_mode
@@ -648,7 +651,8 @@ class HilSimulator:
     def attitude_overdue(self) -> bool:
         """The companion's ATTITUDE stream is a frame behind: the step about to go to PX4
         (``time_usec``) reaches the last ATTITUDE's time_boot_ms plus twice the interval the
-        companion asked for (4 ms at 250 Hz), so the frame due between them has not come. PX4's
+        companion asked for (4 ms at 250 Hz; the commonest of the last 16 gaps when that is
+        longer), so the frame due between them has not come. PX4's
         mavlink thread is not in PX4's lockstep: on a loaded machine it runs late on PX4's clock
         and sends only the newest attitude, and the companion loses a control period (seen under
         load on 1.15.2: 7 % of the gaps 8–16 ms). Not waited for: before the companion has asked
@@ -658,11 +662,16 @@ class HilSimulator:
         r = self.relay
         if r is None or r.last_attitude_ms is None or r.attitude_interval_ms is None:
             return False
+        if len(r.recent_attitude_gaps_ms) < 8:
+            return False
         if self._attitude_timed_out_at == r.last_attitude_ms:
             return False
         if self._attitude_timeouts_in_a_row >= self.config.attitude_give_up:
             return False
-        return self.time_usec // 1000 >= r.last_attitude_ms + 2 * r.attitude_interval_ms
+        # Not shorter than the gaps PX4 delivers: its mavlink loop sleeps on PX4's clock, so a
+        # frame due sooner than its loop wakes does not come while that clock stands.
+        usual = max(r.attitude_interval_ms, statistics.mode(r.recent_attitude_gaps_ms))
+        return self.time_usec // 1000 >= r.last_attitude_ms + 2 * usual
 
     def _wait_for_attitude(self) -> None:
         """Hold PX4's clock while :meth:`attitude_overdue`, bounded by ``attitude_timeout_s``."""

@@ -7,6 +7,7 @@ import math
 import random
 import socket
 import time
+from collections import deque
 from pathlib import Path
 
 import pytest
@@ -274,6 +275,7 @@ class _FakeRelay:
         self.waits = 0
         self.last_attitude_ms: int | None = None
         self.attitude_interval_ms: float | None = None
+        self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=16)
         self.arrival: tuple[float, int] | None = None
         """(wall time, time_boot_ms) of the next ATTITUDE from PX4, taken by ``pump``."""
         self.disarm_at: float | None = None
@@ -290,7 +292,10 @@ class _FakeRelay:
         if self.disarm_at is not None and self.now >= self.disarm_at:
             self.disarm_pending, self.disarm_at = True, None
         if self.arrival is not None and self.now >= self.arrival[0]:
-            self.last_attitude_ms, self.arrival = self.arrival[1], None
+            ms = self.arrival[1]
+            if self.last_attitude_ms is not None:
+                self.recent_attitude_gaps_ms.append(ms - self.last_attitude_ms)
+            self.last_attitude_ms, self.arrival = ms, None
 
 
 def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
@@ -306,6 +311,10 @@ def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
     sim._wait_for_attitude()
     assert sim.counters.attitude_waits == 0  # the companion has not asked: PX4's own stream
     relay.attitude_interval_ms = 4.0  # it asked for 250 Hz
+    relay.recent_attitude_gaps_ms.extend([12] * 8)  # PX4's loop still delivers 12 ms gaps
+    sim._wait_for_attitude()
+    assert sim.counters.attitude_waits == 0  # 28 ms < 20 + 2 x 12: not yet due at that pace
+    relay.recent_attitude_gaps_ms.extend([4] * 10)  # now at 250 Hz
     sim._step = 11  # 24 ms: the frame of 24 ms may still come in this step
     sim._wait_for_attitude()
     assert sim.counters.attitude_waits == 0
