@@ -25,7 +25,7 @@ from pathlib import Path
 
 from bench.common import Result, median
 from bench.loop_latency import _free_port, companion_cmd
-from sitl_plant.sitl.demo import _preflight_apply
+from sitl_plant.sitl.demo import preflight_apply
 
 REPO = Path(__file__).resolve().parents[1]
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -84,7 +84,7 @@ def _pair(rate_hz: float, lockstep: bool, mission_s: float, window=None) -> dict
             raise RuntimeError(f"cdr-plant did not start ({tmp})")
         # As an operator sets the vehicle up before its first flight: the companion's pre-arm
         # check refuses PX4's defaults (it never flew without this, and the bench timed out).
-        _preflight_apply(f"udpin://127.0.0.1:{gcs_port}", "actuator-legacy", tmp)
+        preflight_apply(f"udpin://127.0.0.1:{gcs_port}", "actuator-legacy", tmp)
         with open(tmp / "companion.out", "w") as c_out, open(tmp / "companion.log", "w") as c_err:
             comp = subprocess.Popen(
                 companion_cmd(port, rate_hz, mission_s, csum, ["--can", ready["can_bus"], "--arm"]),

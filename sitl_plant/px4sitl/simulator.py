@@ -355,6 +355,7 @@ class CompanionRelay:
         self.forwarded = [0, 0]
         self.last_attitude_ms: int | None = None
         self.recent_attitude_gaps_ms: deque[int] = deque(maxlen=16)
+        """The last gaps, ms (:meth:`HilSimulator.attitude_overdue`: never due sooner than PX4 delivers)."""
         self.attitude_gaps_ms: dict[int, int] = {}
         """Gaps between successive forwarded ATTITUDEs on PX4's clock (time_boot_ms) → count."""
 
@@ -944,13 +945,12 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError) as e:
         where = f"instance {a.instance}: " if isinstance(e, OSError) else ""
         print(f"cdr-px4-sim: {where}{e}", file=sys.stderr)
-        for close in (
-            relay.close if relay else None,
-            bus.shutdown if bus else None,
-            server.stop if server else None,
-        ):
-            if close is not None:
-                close()
+        if relay is not None:
+            relay.close()
+        if bus is not None:
+            bus.shutdown()
+        if server is not None:
+            server.stop()
         return 2
     stop = False
 

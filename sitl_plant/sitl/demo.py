@@ -258,7 +258,7 @@ def lockstep_companion_settings() -> list[str]:
     return ["control.clock=autopilot"] if has_clock else list(WALL_CLOCK_COMPANION_LOCKSTEP)
 
 
-def _preflight_apply(link: str, profile: str, out: Path) -> None:
+def preflight_apply(link: str, profile: str, out: Path) -> None:
     """``cdr-companion preflight --apply`` on the emulated PX4, as an operator sets up a vehicle
     before its first flight (the companion's own pre-arm check refuses PX4's defaults)."""
     cmd = [*console_command("cdr-companion"), "preflight", "--apply", "--mavlink", link, "--profile", profile]
@@ -328,7 +328,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         link = f"serial://{serial_path}:921600" if args.serial else f"udpin://127.0.0.1:{companion_port}"
         # Over the GCS link, as a ground station sets parameters: the companion's own link then
         # carries one source from its first frame (no sequence jump from a second process).
-        _preflight_apply(f"udpin://127.0.0.1:{gcs_port}", args.profile, out)
+        preflight_apply(f"udpin://127.0.0.1:{gcs_port}", args.profile, out)
         companion_cmd = [
             *console_command("cdr-companion"),
             "--mavlink",

@@ -398,13 +398,12 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     result["px4_log"] = [
         ln.strip() for ln in px4.log_text().splitlines() if "[commander]" in ln or "[failsafe]" in ln
     ][-12:]
+    comp_path = out / "companion_summary.json"
+    comp = json.loads(comp_path.read_text()) if comp_path.exists() else {}
     t0 = mission_t0(out / "flight.csv")
     if t0 is None:
-        raise RuntimeError(
-            f"the companion never entered its mission ({_last_words(out / 'companion.log')}); "
-            f"see {out / 'companion.log'}"
-        )
-    comp = json.loads((out / "companion_summary.json").read_text())
+        why = (comp.get("stop") or {}).get("reason") or "it wrote no summary"
+        raise RuntimeError(f"the companion never entered its mission ({why}); see {out / 'companion.log'}")
     spin0 = comp.get("spinup_start_autopilot_s")
     spinup = max(t0 - float(spin0), 0.0) if spin0 is not None else 0.0
     shift_truth(out / "truth_px4.csv", t0, out / "truth.csv", args.duration, spinup)
@@ -433,16 +432,6 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         **result,
     )
     return summary
-
-
-def _last_words(log: Path) -> str:
-    """The companion log's last warning or error (else its last line): why it stopped."""
-    lines = log.read_text(errors="replace").splitlines() if log.exists() else []
-    for ln in reversed(lines):
-        for level in (" ERROR ", " WARNING ", " CRITICAL "):
-            if level in ln:
-                return ln.split(level, 1)[1].strip()
-    return lines[-1].strip() if lines else "no log"
 
 
 def _param(text: str) -> tuple[str, int | float]:

@@ -527,8 +527,7 @@ class SitlWorld:
         if gone:
             # Its last answer may have come with the hang-up: a channel of a companion that
             # has gone is not waited for (with no CAN peer left, no hang-up would end the wait).
-            if self.drives is not None:
-                self._can_after_wait = None
+            self._can_after_wait = None
             return
         # A channel that delivered is waited for from the next ATTITUDE on.
         self._mav_engaged = self.standin.setpoints_received > mav_before or self._mav_engaged
