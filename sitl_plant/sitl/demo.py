@@ -21,7 +21,8 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,32 @@ from vehicle.limits import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD, YAW_RATE_LIMIT_RAD
 from vehicle.version import add_version_argument
 
 POSITION_ERROR_LIMIT_M = 0.1
+
+
+def read_csv(path: Path, names: Sequence[str] | None = None) -> np.ndarray:
+    """A log written as a header row and rows of numbers (the truth log, the flight log) as a
+    structured array of float64 columns, ``names`` (default: all; a text column such as the
+    flight log's ``state`` must be left out). numpy's C reader (``np.loadtxt``): a 60 s PX4
+    truth log in ~0.4 s against ~1.8 s for ``np.genfromtxt``. The columns read must be
+    complete (an empty field is refused with the file's name, not read as NaN)."""
+    with open(path) as f:
+        header = f.readline().strip().split(",")
+    cols = list(header) if names is None else list(names)
+    missing = [c for c in cols if c not in header]
+    if missing:
+        raise RuntimeError(f"{path}: no column {', '.join(missing)}")
+    try:
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "loadtxt: input contained no data")
+            data = np.loadtxt(
+                path, delimiter=",", skiprows=1, ndmin=2, usecols=[header.index(c) for c in cols]
+            )
+    except ValueError as e:
+        raise RuntimeError(f"{path}: {e}") from None
+    out = np.empty(data.shape[0], dtype=[(c, np.float64) for c in cols])
+    for i, c in enumerate(cols):
+        out[c] = data[:, i]
+    return out
 
 
 def mission_span_s(d: np.ndarray) -> tuple[float, float] | None:
@@ -63,7 +90,7 @@ def truth_summary(
     starts at the first armed OFFBOARD row; in real time the log also holds the time on the
     water before it, and either holds the robot in HOLD after the mission until the processes
     stop: neither is judged."""
-    d = np.genfromtxt(truth_csv, delimiter=",", names=True)
+    d = read_csv(truth_csv)
     if d.size == 0:
         raise RuntimeError(f"{truth_csv}: empty truth log")
     d = np.atleast_1d(d)

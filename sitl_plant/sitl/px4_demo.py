@@ -46,7 +46,7 @@ from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build, gcs_link
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
-from sitl_plant.sitl.demo import judge, truth_summary
+from sitl_plant.sitl.demo import judge, read_csv, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 from sitl_plant.sitl.procs import console_command, free_udp_port, read_tagged, terminate
 from vehicle.model import RobotParams
@@ -217,28 +217,29 @@ def mission_t0(flight_csv: Path) -> float | None:
     return None
 
 
-def shift_truth(truth_csv: Path, t0: float, out_csv: Path, duration_s: float, spinup_s: float = 0.0) -> None:
-    """The truth log of the mission on the mission clock (t_s = PX4 time − t0,
-    −spinup_s ≤ t_s < duration: the companion's spin-up before the mission, then the mission).
+def shift_truth(
+    truth: np.ndarray, t0: float, out_csv: Path, duration_s: float, spinup_s: float = 0.0
+) -> None:
+    """Write the truth log of the mission on the mission clock (``truth``: the simulator's log,
+    ``read_csv`` of truth_px4.csv; t_s = PX4 time − t0, −spinup_s ≤ t_s < duration: the
+    companion's spin-up before the mission, then the mission).
 
     After the mission the companion holds and stops; what PX4 then does with the last
     outputs is not the mission's tracking (the summary reports it apart)."""
-    d = np.genfromtxt(truth_csv, delimiter=",", names=True)
-    t = d["px4_time_s"] - t0
+    names = list(truth.dtype.names or ())
+    t = truth["px4_time_s"] - t0
     keep = (t >= -spinup_s - 1e-9) & (t < duration_s - 1e-9)
-    names = list(d.dtype.names or ())
+    rows = np.column_stack([t[keep], *(truth[n][keep] for n in names[1:])]).tolist()
     with open(out_csv, "w") as f:
         f.write(",".join(["t_s", *names[1:]]) + "\n")
-        for row in d[keep]:
-            vals = [row["px4_time_s"] - t0, *(row[n] for n in names[1:])]
-            f.write(",".join(repr(float(v)) for v in vals) + "\n")
+        f.writelines(",".join(map(repr, row)) + "\n" for row in rows)
 
 
-def after_mission(truth_csv: Path, t_end: float) -> dict[str, Any]:
-    """What the plant did after the mission ended (PX4 time ≥ t_end): duration, max |roll|,
-    mean PX4 outputs 1–4 and whether PX4 was still armed at the end."""
-    d = np.genfromtxt(truth_csv, delimiter=",", names=True)
-    late = d[d["px4_time_s"] >= t_end]
+def after_mission(truth: np.ndarray, t_end: float) -> dict[str, Any]:
+    """What the plant did after the mission ended (PX4 time ≥ t_end; ``truth`` as in
+    ``shift_truth``): duration, max |roll|, mean PX4 outputs 1–4 and whether PX4 was still
+    armed at the end."""
+    late = truth[truth["px4_time_s"] >= t_end]
     if late.size == 0:
         return {"duration_s": 0.0}
     return {
@@ -249,19 +250,18 @@ def after_mission(truth_csv: Path, t_end: float) -> dict[str, Any]:
     }
 
 
-def estimate_error(flight_csv: Path, truth_csv: Path, t_from: float, t_to: float) -> dict[str, float]:
+def estimate_error(flight_csv: Path, truth: np.ndarray, t_from: float, t_to: float) -> dict[str, float]:
     """How far PX4's attitude estimate (the companion's flight log) was from the plant's truth
-    over PX4 time [t_from, t_to): largest |roll| and |pitch| difference, rad, the truth
-    interpolated to each sample's PX4 time."""
-    fl = np.genfromtxt(flight_csv, delimiter=",", names=True)
-    tr = np.genfromtxt(truth_csv, delimiter=",", names=True)
+    (``truth`` as in ``shift_truth``) over PX4 time [t_from, t_to): largest |roll| and |pitch|
+    difference, rad, the truth interpolated to each sample's PX4 time."""
+    fl = read_csv(flight_csv, ("autopilot_time_s", "roll", "pitch"))
     fl = fl[(fl["autopilot_time_s"] >= t_from - 1e-9) & (fl["autopilot_time_s"] < t_to - 1e-9)]
     if fl.size == 0:
         return {}
     out = {}
     for k in ("roll", "pitch"):
-        truth = np.interp(fl["autopilot_time_s"], tr["px4_time_s"], tr[k])
-        out[f"max_{k}_estimate_error_rad"] = float(np.max(np.abs(fl[k] - truth)))
+        est = np.interp(fl["autopilot_time_s"], truth["px4_time_s"], truth[k])
+        out[f"max_{k}_estimate_error_rad"] = float(np.max(np.abs(fl[k] - est)))
     return out
 
 
@@ -406,10 +406,11 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         raise RuntimeError(f"the companion never entered its mission ({why}); see {out / 'companion.log'}")
     spin0 = comp.get("spinup_start_autopilot_s")
     spinup = max(t0 - float(spin0), 0.0) if spin0 is not None else 0.0
-    shift_truth(out / "truth_px4.csv", t0, out / "truth.csv", args.duration, spinup)
+    truth = read_csv(out / "truth_px4.csv")
+    shift_truth(truth, t0, out / "truth.csv", args.duration, spinup)
     summary = truth_summary(out / "truth.csv", "circle", mission_start_s=0.0, spinup_start_s=-spinup)
-    summary["after_mission"] = after_mission(out / "truth_px4.csv", t0 + args.duration)
-    summary.update(estimate_error(out / "flight.csv", out / "truth_px4.csv", t0 - spinup, t0 + args.duration))
+    summary["after_mission"] = after_mission(truth, t0 + args.duration)
+    summary.update(estimate_error(out / "flight.csv", truth, t0 - spinup, t0 + args.duration))
     simsum = json.loads((out / "sim_summary.json").read_text())
     cycles = max(comp.get("mission_cycles", 0), 1)
     summary.update(

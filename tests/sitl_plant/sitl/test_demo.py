@@ -21,7 +21,7 @@ from companion.process.settings import flight_controller, load_settings
 from sitl_plant.offline.sim import run_flight
 from sitl_plant.physics.dynamics import initial_state
 from sitl_plant.sitl import demo
-from sitl_plant.sitl.demo import judge, mission_start_in_truth, run_demo, truth_summary
+from sitl_plant.sitl.demo import judge, mission_start_in_truth, read_csv, run_demo, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
@@ -121,7 +121,7 @@ def test_lockstep_sitl_agrees_with_the_offline_simulation(tmp_path):
             companion_set=["mavlink.position_rate_hz=250", "mission.spinup_s=0"],
         )
     )
-    d = np.genfromtxt(tmp_path / "truth.csv", delimiter=",", names=True)
+    d = read_csv(tmp_path / "truth.csv")
     fc = flight_controller(load_settings())
     x0 = initial_state(-2.0, -8.0, circle_reference(0.0).yaw_rad)
     tr = run_flight(fc, circle_reference, duration, disturbance=CIRCLE_DISTURBANCE, x0=x0, seed=0)
@@ -143,7 +143,7 @@ def test_serial_link_actuator_set_profile_and_python_can_remote(tmp_path):
     assert s["can_transport"] == "python-can-remote"
     assert s["mission_cycles"] >= 1200 and s["pitch_limit_kept"]
     # the robot moved toward the circle: the stand-in applied the actuator-set commands
-    d = np.genfromtxt(tmp_path / "set" / "truth.csv", delimiter=",", names=True)
+    d = read_csv(tmp_path / "set" / "truth.csv")
     assert np.hypot(d["x"][-1] + 2.0, d["y"][-1] + 8.0) > 0.5
     # a normal stop leaves no library traceback behind
     for log in ("plant.log", "companion.log"):
@@ -175,6 +175,31 @@ def _truth(path: Path, rows: list[tuple]) -> Path:
     cols = "t_s,x,y,roll,pitch,r,armed,offboard"
     path.write_text(cols + "\n" + "\n".join(",".join(str(v) for v in r) for r in rows) + "\n")
     return path
+
+
+def test_read_csv_reads_what_genfromtxt_reads_and_refuses_an_empty_field(tmp_path):
+    """The logs' reader (numpy's C ``loadtxt``) gives the columns ``np.genfromtxt`` gives, NaN
+    and exponents included, picks columns by name, and names the file of a field it cannot read
+    instead of turning it into NaN; a log with its header only is empty."""
+    rng = np.random.default_rng(1)
+    vals = rng.normal(size=(50, 3)) * 10.0 ** rng.integers(-12, 12, size=(50, 3))
+    vals[3, 1] = math.nan
+    text = "t_s,x,roll\n" + "".join(",".join(map(repr, row)) + "\n" for row in vals.tolist())
+    (tmp_path / "a.csv").write_text(text)
+    ref = np.genfromtxt(tmp_path / "a.csv", delimiter=",", names=True)
+    got = read_csv(tmp_path / "a.csv")
+    assert got.dtype.names == ref.dtype.names
+    assert all(np.array_equal(got[n], ref[n], equal_nan=True) for n in ref.dtype.names)
+    picked = read_csv(tmp_path / "a.csv", ("roll", "t_s"))
+    assert picked.dtype.names == ("roll", "t_s") and np.array_equal(picked["roll"], ref["roll"])
+    (tmp_path / "b.csv").write_text("t_s,state,x\n0.0,mission,1.0\n0.004,mission,\n")
+    assert np.array_equal(read_csv(tmp_path / "b.csv", ("t_s",))["t_s"], [0.0, 0.004])
+    with pytest.raises(RuntimeError, match=r"b\.csv: could not convert"):
+        read_csv(tmp_path / "b.csv", ("t_s", "x"))
+    with pytest.raises(RuntimeError, match="no column y"):
+        read_csv(tmp_path / "b.csv", ("y",))
+    (tmp_path / "c.csv").write_text("t_s,x\n")
+    assert read_csv(tmp_path / "c.csv").size == 0
 
 
 def test_truth_summary_flags_a_limit_crossing(tmp_path):

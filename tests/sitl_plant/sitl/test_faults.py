@@ -29,7 +29,7 @@ from companion.process.settings import load_settings
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 from mavlink_bridge.connection import MavConnection, SourceFilter
 from mavlink_bridge.links import UdpTransport
-from sitl_plant.sitl.demo import SETUP_STALL_FACTOR, lockstep_companion_settings, run_demo
+from sitl_plant.sitl.demo import SETUP_STALL_FACTOR, lockstep_companion_settings, read_csv, run_demo
 from sitl_plant.sitl.faults import FAULT_BITS, FaultSpecError, parse_fault
 from sitl_plant.sitl.procs import console_command, free_udp_port, physics_time, read_tagged, terminate
 from vehicle.limits import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD
@@ -302,7 +302,7 @@ def wait_exit(rig: Rig, proc: subprocess.Popen, stall_s: float = 60.0) -> None:
 
 
 def truth(path: Path) -> np.ndarray:
-    d = np.genfromtxt(path, delimiter=",", names=True)
+    d = read_csv(path)
     assert d.size > 100
     return d
 
