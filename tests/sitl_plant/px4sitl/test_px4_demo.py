@@ -3,9 +3,7 @@ stand-in demo is (error after 20 s ≤ 0.1 m; roll ±0.209 rad, pitch −0.262�
 |r| ≤ 0.3 rad/s, from the plant's truth on the companion's mission clock).
 
 Needs ``PX4_SITL_DIR`` (skipped with the reason otherwise). Each case runs the demo once (a
-60 s mission: 1.5–3.5 min wall on a loaded 2-core machine) and the tests read its summary. The
-two profiles of a version fly at the same time, on instances 12 and 13 (ports offset by them;
-14 is the rate-step test's): lockstep makes each run's outcome independent of the other's load.
+60 s mission) and the tests read its summary; the cases run at the same time (``RUNS``).
 """
 
 from __future__ import annotations
@@ -27,8 +25,6 @@ DEMO_TIMEOUT_S = 900.0
 
 def start_demo(version: str, profile: str, instance: int, out: Path) -> subprocess.Popen[str]:
     """Start the demo as a user runs it (no experiment options)."""
-    if version not in BUILDS:
-        pytest.skip(f"no PX4 {version} SITL build ({ENV_VAR} unset or without it)")
     cmd = [
         sys.executable,
         "-m",
@@ -45,41 +41,21 @@ def start_demo(version: str, profile: str, instance: int, out: Path) -> subproce
         "--summary-json",
         str(out / "summary.json"),
     ]
-    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "demo.out", "w") as f:  # a file, not a pipe: nobody reads while the runs go
+        return subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, text=True)
 
 
 def finish_demo(proc: subprocess.Popen[str], out: Path) -> tuple[int, dict[str, Any], str]:
     """(exit code, summary, output) of a started demo."""
     try:
-        text, _ = proc.communicate(timeout=DEMO_TIMEOUT_S)
+        proc.wait(timeout=DEMO_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         proc.kill()
-        text, _ = proc.communicate()
+        proc.wait()
     summary = out / "summary.json"
     data = json.loads(summary.read_text()) if summary.exists() else {}
-    return proc.returncode, data, text
-
-
-def run_demo(version: str, profile: str, instance: int, out: Path) -> tuple[int, dict[str, Any], str]:
-    return finish_demo(start_demo(version, profile, instance, out), out)
-
-
-def fly_both_profiles(version: str, tmp: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    """actuator-set (instance 12) and rates (13) on ``version``, flown at the same time."""
-    runs = {}
-    for profile, instance in (("actuator-set", 12), ("rates", 13)):
-        out = tmp.mktemp(f"demo-{profile}-{version}")
-        runs[profile] = (start_demo(version, profile, instance, out), out)
-    # Both finish before either is judged: a run left going would hold its PX4 instance's
-    # ports when the next version's pair starts on them.
-    done = {profile: (finish_demo(proc, out), out) for profile, (proc, out) in runs.items()}
-    failed = [
-        f"{profile} on {version}: exit {code}:\n{text[-3000:]}{_logs_tail(out)}"
-        for profile, ((code, summary, text), out) in done.items()
-        if not summary.get("flown")
-    ]
-    assert not failed, "\n".join(failed)
-    return {profile: summary for profile, ((_, summary, _), _) in done.items()}
+    return proc.returncode, data, (out / "demo.out").read_text(errors="replace")
 
 
 def _logs_tail(out: Path, lines: int = 15) -> str:
@@ -93,31 +69,64 @@ def _logs_tail(out: Path, lines: int = 15) -> str:
     return text
 
 
-@pytest.fixture(scope="module")
-def flights_1_15(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    return fly_both_profiles("v1.15.2", tmp_path_factory)
+#: a finished run: exit code, summary, output, output folder
+Run = tuple[int, dict[str, Any], str, Path]
 
-
-@pytest.fixture(scope="module")
-def flights_1_14(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
-    return fly_both_profiles("v1.14.3", tmp_path_factory)
-
-
-#: case -> (the module fixture that flies its version, profile)
-FLIGHTS = {
-    "actuator_set_1_15": ("flights_1_15", "actuator-set"),
-    "rates_1_15": ("flights_1_15", "rates"),
-    "actuator_set_1_14": ("flights_1_14", "actuator-set"),
-    "rates_1_14": ("flights_1_14", "rates"),
+#: case -> (PX4 version, profile, PX4 instance). All of them run at the same time, each on its
+#: own instance (ports offset by it; 14 is the rate-step test's): lockstep makes each run's
+#: outcome independent of the others' load. Measured here, the module took 181 s this way
+#: against 165-169 s flying two at a time (a version's two profiles, then the other version's,
+#: PX4 1.13.3's refusal alone or beside the first two) on an idle machine, and 258 s against
+#: about 345 s beside two busy processes, whose share of the cores four flights take.
+RUNS = {
+    "actuator_set_1_15": ("v1.15.2", "actuator-set", 12),
+    "rates_1_15": ("v1.15.2", "rates", 13),
+    "actuator_set_1_14": ("v1.14.3", "actuator-set", 15),
+    "rates_1_14": ("v1.14.3", "rates", 16),
+    "legacy_1_13": ("v1.13.3", "actuator-legacy", 17),
 }
-CASES = list(FLIGHTS)
+#: the cases that fly the circle (legacy on 1.13 is refused by PX4's lockstep SITL)
+CASES = [case for case in RUNS if case != "legacy_1_13"]
+
+
+@pytest.fixture(scope="module")
+def demo_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Run]:
+    """The (exit code, summary, output, output folder) of every case the session's selected
+    tests of this module judge (each test is parametrized by its ``case``), all at once.
+    All of them finish before any is judged: a run left going would hold its PX4 instance's
+    ports. A case whose PX4 build is missing is left out (its tests skip)."""
+    wanted = {
+        item.callspec.params["case"]
+        for item in request.session.items
+        if item.module is request.module and hasattr(item, "callspec")
+    }
+    started = {}
+    for case, (version, profile, instance) in RUNS.items():
+        if case in wanted and version in BUILDS:
+            out = tmp_path_factory.mktemp(f"demo-{profile}-{version}")
+            started[case] = (start_demo(version, profile, instance, out), out)
+    done: dict[str, Run] = {}
+    for case, (proc, out) in started.items():
+        code, summary, text = finish_demo(proc, out)
+        done[case] = (code, summary, text, out)
+    return done
+
+
+def run_of(case: str, runs: dict[str, Run]) -> tuple[int, dict[str, Any], str]:
+    """One case's run; skipped with the reason when its PX4 build is missing."""
+    version = RUNS[case][0]
+    if case not in runs:
+        pytest.skip(f"no PX4 {version} SITL build ({ENV_VAR} unset or without it)")
+    code, summary, text, _ = runs[case]
+    return code, summary, text
 
 
 def flight(case: str, request: pytest.FixtureRequest) -> dict[str, Any]:
-    """The summary of one case's flight (its version's two flights run once per module)."""
-    flights, profile = FLIGHTS[case]
-    summaries: dict[str, dict[str, Any]] = request.getfixturevalue(flights)
-    return summaries[profile]
+    """The summary of one case's flight (the module's runs run once, ``demo_runs``)."""
+    runs = request.getfixturevalue("demo_runs")
+    code, summary, text = run_of(case, runs)
+    assert summary.get("flown"), f"{case}: exit {code}:\n{text[-3000:]}{_logs_tail(runs[case][3])}"
+    return summary
 
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
@@ -173,12 +182,13 @@ def test_px4_demo_ends_with_px4_disarmed_by_the_companions_safe_stop(
     assert any("Disarmed by external command" in ln for ln in s["px4_log"]), s["px4_log"]
 
 
+@pytest.mark.parametrize("case", ["rates_1_15"])
 def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(
-    flights_1_15: dict[str, dict[str, Any]],
+    case: str, request: pytest.FixtureRequest
 ) -> None:
     """The rates profile's pre-flight apply sets PX4's roll/pitch K and I for our inertia and
     turns PX4's yaw-rate loop off the rotors; the check passes after it."""
-    rates_1_15 = flights_1_15["rates"]
+    rates_1_15 = flight(case, request)
     applied = " ".join(rates_1_15["preflight_apply"])
     for item in (
         "set MC_ROLLRATE_K 3.43",
@@ -191,10 +201,13 @@ def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(
     assert rates_1_15["preflight_after"] == []
 
 
-def test_px4_demo_reports_px4_1_13s_lockstep_refusal_of_actuator_legacy(tmp_path: Path) -> None:
+@pytest.mark.parametrize("case", ["legacy_1_13"])
+def test_px4_demo_reports_px4_1_13s_lockstep_refusal_of_actuator_legacy(
+    case: str, demo_runs: dict[str, Run]
+) -> None:
     """PX4 1.13 lockstep SITL refuses SET_ACTUATOR_CONTROL_TARGET (mavlink_receiver.cpp): the demo
     says so and what to use instead, exits 3 (not flown), and does not crash."""
-    code, summary, text = run_demo("v1.13.3", "actuator-legacy", 12, tmp_path)
+    code, summary, text = run_of(case, demo_runs)
     assert code == 3, text[-3000:]
     assert summary["flown"] is False
     assert any(
