@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.lib.recfunctions import unstructured_to_structured
 
 from companion.control.position import circle_reference
 from sitl_plant.sitl.procs import console_command, free_udp_port, physics_time, read_tagged, terminate
@@ -56,10 +57,7 @@ def read_csv(path: Path, names: Sequence[str] | None = None) -> np.ndarray:
             )
     except ValueError as e:
         raise RuntimeError(f"{path}: {e}") from None
-    out = np.empty(data.shape[0], dtype=[(c, np.float64) for c in cols])
-    for i, c in enumerate(cols):
-        out[c] = data[:, i]
-    return out
+    return unstructured_to_structured(data, np.dtype([(c, np.float64) for c in cols]))
 
 
 def mission_span_s(d: np.ndarray) -> tuple[float, float] | None:

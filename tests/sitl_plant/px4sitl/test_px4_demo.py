@@ -112,20 +112,17 @@ def demo_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathF
     return done
 
 
-def run_of(case: str, runs: dict[str, Run]) -> tuple[int, dict[str, Any], str]:
+def run_of(case: str, runs: dict[str, Run]) -> Run:
     """One case's run; skipped with the reason when its PX4 build is missing."""
-    version = RUNS[case][0]
     if case not in runs:
-        pytest.skip(f"no PX4 {version} SITL build ({ENV_VAR} unset or without it)")
-    code, summary, text, _ = runs[case]
-    return code, summary, text
+        pytest.skip(f"no PX4 {RUNS[case][0]} SITL build ({ENV_VAR} unset or without it)")
+    return runs[case]
 
 
-def flight(case: str, request: pytest.FixtureRequest) -> dict[str, Any]:
-    """The summary of one case's flight (the module's runs run once, ``demo_runs``)."""
-    runs = request.getfixturevalue("demo_runs")
-    code, summary, text = run_of(case, runs)
-    assert summary.get("flown"), f"{case}: exit {code}:\n{text[-3000:]}{_logs_tail(runs[case][3])}"
+def flight(case: str, runs: dict[str, Run]) -> dict[str, Any]:
+    """The summary of one case's flight (``runs``: ``demo_runs``)."""
+    code, summary, text, out = run_of(case, runs)
+    assert summary.get("flown"), f"{case}: exit {code}:\n{text[-3000:]}{_logs_tail(out)}"
     return summary
 
 
@@ -134,22 +131,22 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
 
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_tracks_the_circle_within_a_decimetre_after_20_s(
-    case: str, request: pytest.FixtureRequest
+    case: str, demo_runs: dict[str, Run]
 ) -> None:
-    s = flight(case, request)
+    s = flight(case, demo_runs)
     assert s["stopped_early"] is None
     assert s["max_position_error_after_20s_m"] <= 0.1
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, request: pytest.FixtureRequest) -> None:
-    s = flight(case, request)
+def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, demo_runs: dict[str, Run]) -> None:
+    s = flight(case, demo_runs)
     assert s["roll_limit_kept"], s["max_abs_roll_rad"]
     assert s["pitch_limit_kept"]
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_px4_demo_px4s_attitude_estimate_follows_the_truth(case: str, request: pytest.FixtureRequest) -> None:
+def test_px4_demo_px4s_attitude_estimate_follows_the_truth(case: str, demo_runs: dict[str, Run]) -> None:
     """The companion keeps PX4's estimate inside the limits and its references
     ``PositionLoop.ref_margin_rad`` inside them, so the truth keeps the limits only while the
     estimate is closer to it than that margin: here over the spin-up and the mission. Without
@@ -158,25 +155,25 @@ def test_px4_demo_px4s_attitude_estimate_follows_the_truth(case: str, request: p
     of the last; commander publishes vehicle_status every 10 ms until takeoff) and fused zero
     velocity and zero rotation while the robot accelerated: up to 0.040 rad of roll off the
     truth, and the roll limit crossed (docs/px4.md §3)."""
-    s = flight(case, request)
+    s = flight(case, demo_runs)
     margin = PositionLoop().ref_margin_rad
     assert s["max_roll_estimate_error_rad"] < margin
     assert s["max_pitch_estimate_error_rad"] < margin
 
 
 @pytest.mark.parametrize("case", CASES)
-def test_px4_demo_keeps_the_yaw_rate_limit(case: str, request: pytest.FixtureRequest) -> None:
-    s = flight(case, request)
+def test_px4_demo_keeps_the_yaw_rate_limit(case: str, demo_runs: dict[str, Run]) -> None:
+    s = flight(case, demo_runs)
     assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s"
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_ends_with_px4_disarmed_by_the_companions_safe_stop(
-    case: str, request: pytest.FixtureRequest
+    case: str, demo_runs: dict[str, Run]
 ) -> None:
     """At the mission's end the companion's safe stop commands the disarm and PX4 confirms it:
     PX4's lockstep clock runs while the companion waits for that (it answers no ATTITUDE then)."""
-    s = flight(case, request)
+    s = flight(case, demo_runs)
     stop = s["companion_stop"]
     assert stop["action"] == "disarm" and stop["confirmed"], stop
     assert any("Disarmed by external command" in ln for ln in s["px4_log"]), s["px4_log"]
@@ -184,11 +181,11 @@ def test_px4_demo_ends_with_px4_disarmed_by_the_companions_safe_stop(
 
 @pytest.mark.parametrize("case", ["rates_1_15"])
 def test_px4_demo_rates_preflight_sets_the_rate_loop_for_our_airframe(
-    case: str, request: pytest.FixtureRequest
+    case: str, demo_runs: dict[str, Run]
 ) -> None:
     """The rates profile's pre-flight apply sets PX4's roll/pitch K and I for our inertia and
     turns PX4's yaw-rate loop off the rotors; the check passes after it."""
-    rates_1_15 = flight(case, request)
+    rates_1_15 = flight(case, demo_runs)
     applied = " ".join(rates_1_15["preflight_apply"])
     for item in (
         "set MC_ROLLRATE_K 3.43",
@@ -207,7 +204,7 @@ def test_px4_demo_reports_px4_1_13s_lockstep_refusal_of_actuator_legacy(
 ) -> None:
     """PX4 1.13 lockstep SITL refuses SET_ACTUATOR_CONTROL_TARGET (mavlink_receiver.cpp): the demo
     says so and what to use instead, exits 3 (not flown), and does not crash."""
-    code, summary, text = run_of(case, demo_runs)
+    code, summary, text, _ = run_of(case, demo_runs)
     assert code == 3, text[-3000:]
     assert summary["flown"] is False
     assert any(
