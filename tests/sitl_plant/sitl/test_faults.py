@@ -616,10 +616,12 @@ def test_companion_sigkill_disarms_stops_the_wheels_and_a_restart_does_not_resum
         f"after the last logged cycle (drive watchdog); restarted companion streaming at "
         f"{streaming_t:.2f} s, operator re-entry at {reentry_t:.2f} s, flying again at {t[back]:.2f} s"
     )
-    assert COM_OF_LOSS_T <= s["disarm_after_last_setpoint_s"] <= COM_OF_LOSS_T + 2 * PERIOD_S
+    # times are whole physics steps: compared to the µs, so a difference that lands on a bound
+    # (4.5120000000000005 - 4.004 against 0.508) is not decided by the float subtraction's last bit
+    assert COM_OF_LOSS_T <= round(s["disarm_after_last_setpoint_s"], 6) <= COM_OF_LOSS_T + 2 * PERIOD_S
     # between the last setpoint and the disarm the plant held the latched command, nothing new
     assert len(s["held"]) > 0 and np.all(s["held"] == s["held"][0]) and s["held"][0].max() > 100.0
-    assert t[wheels] - last_cycle_s <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
+    assert round(t[wheels] - last_cycle_s, 6) <= DRIVE_WATCHDOG_S + 2 * PERIOD_S
     # the restarted companion streams but does not fly: disarmed, rotors 0 until the operator
     down = (t >= s["disarm_at_s"]) & (t < reentry_t)
     assert np.all(d["armed"][down] == 0) and np.all(cmds[down] == 0.0)
