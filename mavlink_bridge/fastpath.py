@@ -260,6 +260,32 @@ class HotDecoder:
         return out
 
 
+def decode_ids(
+    data: bytes,
+    ids: frozenset[int],
+    parse: Callable[[bytes], Iterable[mavlink.MAVLink_message] | None],
+) -> list[mavlink.MAVLink_message]:
+    """The messages of one datagram whose id is in ``ids``, in order, as the full parser
+    ``parse`` gives them; frames of other ids are skipped without decoding (a relay that
+    forwards everything and watches a few ids). A datagram that is not a run of whole
+    MAVLink 2 frames goes to ``parse`` whole, as does a wanted frame :func:`decode_frame`
+    does not take (not ``HOT_RX``, signed, bad checksum)."""
+    spans = split_frames(data)
+    if spans is None:
+        return [m for m in parse(data) or [] if m.get_msgId() in ids]
+    out: list[mavlink.MAVLink_message] = []
+    for a, b in spans:
+        if data[a + 7] | data[a + 8] << 8 | data[a + 9] << 16 not in ids:
+            continue
+        frame = data if len(spans) == 1 else data[a:b]
+        m = decode_frame(frame)
+        if m is None:
+            out.extend(m for m in parse(frame) or [] if m.get_msgId() in ids)
+        else:
+            out.append(m)
+    return out
+
+
 def packable(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bool:
     """True when :func:`pack` gives ``msg`` its exact ``MAVLink.send`` bytes (a ``HOT_TX`` type,
     MAVLink 2, no signing)."""

@@ -47,6 +47,7 @@ from typing import IO, Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavlink_bridge import fastpath
 from sitl_plant.physics.disturbance import Disturbance, DisturbanceSpec
 from sitl_plant.physics.dynamics import WaterSurfacePlant, derivative, initial_state, ned_velocity
 from vehicle.geometry import PAPER_TO_PX4_MOTOR
@@ -69,6 +70,10 @@ SETPOINT_IDS = frozenset(
         mavlink.MAVLINK_MSG_ID_COMMAND_LONG,
     }
 )
+
+
+#: What the relay reads of PX4's traffic to the companion (the rest is forwarded unread).
+WATCHED_FROM_PX4 = frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HEARTBEAT})
 
 
 def is_setpoint(msg: Any) -> bool:
@@ -338,10 +343,8 @@ class CompanionRelay:
         self.comp_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.comp_sock.bind((host, 0))
         self.comp_sock.setblocking(False)
-        self._from_px4 = mavlink.MAVLink(None)
-        self._from_px4.robust_parsing = True
-        self._from_comp = mavlink.MAVLink(None)
-        self._from_comp.robust_parsing = True
+        self._parser = mavlink.MAVLink(None)
+        self._parser.robust_parsing = True
         self.attitudes = 0
         self.setpoints = 0
         self.attitude_interval_ms: float | None = None
@@ -372,7 +375,7 @@ class CompanionRelay:
             self.heard_px4 = True
             self.comp_sock.sendto(data, self.companion_addr)
             self.forwarded[0] += 1
-            for msg in self._from_px4.parse_buffer(data) or []:
+            for msg in fastpath.decode_ids(data, WATCHED_FROM_PX4, self._parse_datagram):
                 mid = msg.get_msgId()
                 if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                     self.attitudes += 1
@@ -392,7 +395,7 @@ class CompanionRelay:
                 break
             self.px4_sock.sendto(data, self.px4_addr)
             self.forwarded[1] += 1
-            for msg in self._from_comp.parse_buffer(data) or []:
+            for msg in fastpath.decode_ids(data, SETPOINT_IDS, self._parse_datagram):
                 if is_setpoint(msg):
                     self.setpoints += 1
                     self.disarm_pending = False
@@ -406,6 +409,15 @@ class CompanionRelay:
                 ):
                     # param2: interval in µs; 0 = PX4's default rate, -1 = off
                     self.attitude_interval_ms = msg.param2 / 1000.0 if msg.param2 > 0 else None
+
+    def _parse_datagram(self, data: bytes) -> list[Any]:
+        """pymavlink's messages of one datagram (or one frame of it); a truncated frame's
+        leftovers are dropped with it, not joined to the next datagram."""
+        msgs = self._parser.parse_buffer(data) or []
+        if self._parser.buf_len() > 0:
+            self._parser = mavlink.MAVLink(None)
+            self._parser.robust_parsing = True
+        return msgs
 
     def wait_readable(self, timeout_s: float) -> None:
         select.select([self.px4_sock, self.comp_sock], [], [], timeout_s)
@@ -671,8 +683,11 @@ class HilSimulator:
             return False
         # Not shorter than the gaps PX4 delivers: its mavlink loop sleeps on PX4's clock, so a
         # frame due sooner than its loop wakes does not come while that clock stands.
+        now_ms = self.time_usec // 1000
+        if now_ms < r.last_attitude_ms + 2 * r.attitude_interval_ms:
+            return False  # not due even at the asked interval (the commonest gap is not shorter)
         usual = max(r.attitude_interval_ms, statistics.mode(r.recent_attitude_gaps_ms))
-        return self.time_usec // 1000 >= r.last_attitude_ms + 2 * usual
+        return now_ms >= r.last_attitude_ms + 2 * usual
 
     def _wait_for_attitude(self) -> None:
         """Hold PX4's clock while :meth:`attitude_overdue`, bounded by ``attitude_timeout_s``."""
@@ -800,7 +815,7 @@ class HilSimulator:
         if self._truth is not None:
             s = self.plant.state
             row = [t, *s[0:3], *s[6:18], *self.outputs[:4], float(self.px4_armed)]
-            self._truth.write(",".join(repr(float(v)) for v in row) + "\n")
+            self._truth.write(",".join(map(repr, map(float, row))) + "\n")
         for _ in range(self.steps_per_sensor):
             self.plant.step(self.h, self.disturbance.sample(self.plant.t_s))
         self._step += 1

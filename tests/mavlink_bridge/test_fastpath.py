@@ -194,6 +194,50 @@ def test_connection_counts_bad_frames_as_the_parser_alone_does() -> None:
     assert fa == sa
 
 
+@pytest.mark.parametrize(
+    "ids",
+    [
+        frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HEARTBEAT}),
+        frozenset({mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, mavlink.MAVLINK_MSG_ID_SYS_STATUS}),
+    ],
+    ids=["attitude+heartbeat", "local_position+sys_status"],
+)
+def test_decode_ids_gives_the_parsers_messages_of_those_ids(ids: frozenset[int]) -> None:
+    """Good, bit-flipped, truncated and noise-prefixed datagrams: the messages of the wanted
+    ids are those a full parser gives for the datagram (same bytes, same order), and of a
+    datagram of whole frames only a wanted frame that the fast decode does not take (not
+    hot, bad checksum) reaches the parser."""
+    rng = random.Random(13)
+
+    def datagram_parser() -> mavlink.MAVLink:
+        p = mavlink.MAVLink(None)
+        p.robust_parsing = True
+        return p
+
+    parsed: list[bytes] = []
+
+    def parse(data: bytes) -> list:
+        parsed.append(data)
+        return datagram_parser().parse_buffer(data) or []
+
+    n_wanted = n_corrupt = 0
+    for _ in range(400):
+        data, _ = _mixed_datagram(rng)
+        if rng.random() < 0.4:
+            data = _corrupt(data, rng)
+            n_corrupt += 1
+        want = [m for m in datagram_parser().parse_buffer(data) or [] if m.get_msgId() in ids]
+        before = len(parsed)
+        got = fastpath.decode_ids(data, ids, parse)
+        assert [bytes(m.get_msgbuf()) for m in got] == [bytes(m.get_msgbuf()) for m in want]
+        n_wanted += len(want)
+        if fastpath.split_frames(data) is not None:
+            for frame in parsed[before:]:
+                msgid = frame[7] | frame[8] << 8 | frame[9] << 16
+                assert msgid in ids and fastpath.decode_frame(frame) is None
+    assert n_wanted > 100 and n_corrupt > 100
+
+
 def test_connection_send_writes_pymavlink_bytes() -> None:
     tp = _Mem()
     conn = MavConnection(tp, 1, 191)
