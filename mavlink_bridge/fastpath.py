@@ -234,56 +234,35 @@ class HotDecoder:
         self.fast = 0
         self.full = 0
 
-    def decode(self, data: bytes) -> list[mavlink.MAVLink_message]:
-        """Messages of one datagram, in order."""
+    def decode(self, data: bytes, ids: frozenset[int] | None = None) -> list[mavlink.MAVLink_message]:
+        """Messages of one datagram, in order. With ``ids``, only the messages of those ids:
+        frames of other ids in a datagram of whole frames are skipped without decoding (a
+        relay that forwards everything and watches a few ids)."""
         spans = split_frames(data)
         if spans is None:
             self.full += 1
-            return list(self.parse(data) or [])
-        if len(spans) == 1:
-            m = decode_frame(data)
-            if m is not None:
-                self.fast += 1
-                return [m]
-            self.full += 1
-            return list(self.parse(data) or [])
+            return _of_ids(self.parse(data), ids)
         out: list[mavlink.MAVLink_message] = []
         for a, b in spans:
-            frame = data[a:b]
+            if ids is not None and data[a + 7] | data[a + 8] << 8 | data[a + 9] << 16 not in ids:
+                continue
+            frame = data if len(spans) == 1 else data[a:b]
             m = decode_frame(frame)
             if m is None:
                 self.full += 1
-                out.extend(self.parse(frame) or [])
+                out.extend(_of_ids(self.parse(frame), ids))
             else:
                 self.fast += 1
                 out.append(m)
         return out
 
 
-def decode_ids(
-    data: bytes,
-    ids: frozenset[int],
-    parse: Callable[[bytes], Iterable[mavlink.MAVLink_message] | None],
+def _of_ids(
+    msgs: Iterable[mavlink.MAVLink_message] | None, ids: frozenset[int] | None
 ) -> list[mavlink.MAVLink_message]:
-    """The messages of one datagram whose id is in ``ids``, in order, as the full parser
-    ``parse`` gives them; frames of other ids are skipped without decoding (a relay that
-    forwards everything and watches a few ids). A datagram that is not a run of whole
-    MAVLink 2 frames goes to ``parse`` whole, as does a wanted frame :func:`decode_frame`
-    does not take (not ``HOT_RX``, signed, bad checksum)."""
-    spans = split_frames(data)
-    if spans is None:
-        return [m for m in parse(data) or [] if m.get_msgId() in ids]
-    out: list[mavlink.MAVLink_message] = []
-    for a, b in spans:
-        if data[a + 7] | data[a + 8] << 8 | data[a + 9] << 16 not in ids:
-            continue
-        frame = data if len(spans) == 1 else data[a:b]
-        m = decode_frame(frame)
-        if m is None:
-            out.extend(m for m in parse(frame) or [] if m.get_msgId() in ids)
-        else:
-            out.append(m)
-    return out
+    if ids is None:
+        return list(msgs or [])
+    return [m for m in msgs or [] if m.get_msgId() in ids]
 
 
 def packable(msg: mavlink.MAVLink_message, mav: mavlink.MAVLink) -> bool:

@@ -76,6 +76,12 @@ SETPOINT_IDS = frozenset(
 WATCHED_FROM_PX4 = frozenset({mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_HEARTBEAT})
 
 
+def _robust_parser() -> mavlink.MAVLink:
+    parser = mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    return parser
+
+
 def is_setpoint(msg: Any) -> bool:
     """The companion's message ends a control cycle (a setpoint of one of its profiles)."""
     mid = msg.get_msgId()
@@ -343,8 +349,8 @@ class CompanionRelay:
         self.comp_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.comp_sock.bind((host, 0))
         self.comp_sock.setblocking(False)
-        self._parser = mavlink.MAVLink(None)
-        self._parser.robust_parsing = True
+        self._parser = _robust_parser()
+        self._decoder = fastpath.HotDecoder(self._parse_datagram)
         self.attitudes = 0
         self.setpoints = 0
         self.attitude_interval_ms: float | None = None
@@ -375,7 +381,7 @@ class CompanionRelay:
             self.heard_px4 = True
             self.comp_sock.sendto(data, self.companion_addr)
             self.forwarded[0] += 1
-            for msg in fastpath.decode_ids(data, WATCHED_FROM_PX4, self._parse_datagram):
+            for msg in self._decoder.decode(data, WATCHED_FROM_PX4):
                 mid = msg.get_msgId()
                 if mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                     self.attitudes += 1
@@ -395,7 +401,7 @@ class CompanionRelay:
                 break
             self.px4_sock.sendto(data, self.px4_addr)
             self.forwarded[1] += 1
-            for msg in fastpath.decode_ids(data, SETPOINT_IDS, self._parse_datagram):
+            for msg in self._decoder.decode(data, SETPOINT_IDS):
                 if is_setpoint(msg):
                     self.setpoints += 1
                     self.disarm_pending = False
@@ -415,8 +421,7 @@ class CompanionRelay:
         leftovers are dropped with it, not joined to the next datagram."""
         msgs = self._parser.parse_buffer(data) or []
         if self._parser.buf_len() > 0:
-            self._parser = mavlink.MAVLink(None)
-            self._parser.robust_parsing = True
+            self._parser = _robust_parser()
         return msgs
 
     def wait_readable(self, timeout_s: float) -> None:

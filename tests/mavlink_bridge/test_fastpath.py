@@ -202,7 +202,7 @@ def test_connection_counts_bad_frames_as_the_parser_alone_does() -> None:
     ],
     ids=["attitude+heartbeat", "local_position+sys_status"],
 )
-def test_decode_ids_gives_the_parsers_messages_of_those_ids(ids: frozenset[int]) -> None:
+def test_hot_decoder_with_ids_gives_the_parsers_messages_of_those_ids(ids: frozenset[int]) -> None:
     """Good, bit-flipped, truncated and noise-prefixed datagrams: the messages of the wanted
     ids are those a full parser gives for the datagram (same bytes, same order), and of a
     datagram of whole frames only a wanted frame that the fast decode does not take (not
@@ -220,6 +220,7 @@ def test_decode_ids_gives_the_parsers_messages_of_those_ids(ids: frozenset[int])
         parsed.append(data)
         return datagram_parser().parse_buffer(data) or []
 
+    dec = fastpath.HotDecoder(parse)
     n_wanted = n_corrupt = 0
     for _ in range(400):
         data, _ = _mixed_datagram(rng)
@@ -228,7 +229,7 @@ def test_decode_ids_gives_the_parsers_messages_of_those_ids(ids: frozenset[int])
             n_corrupt += 1
         want = [m for m in datagram_parser().parse_buffer(data) or [] if m.get_msgId() in ids]
         before = len(parsed)
-        got = fastpath.decode_ids(data, ids, parse)
+        got = dec.decode(data, ids)
         assert [bytes(m.get_msgbuf()) for m in got] == [bytes(m.get_msgbuf()) for m in want]
         n_wanted += len(want)
         if fastpath.split_frames(data) is not None:
