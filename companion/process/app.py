@@ -686,9 +686,11 @@ class CompanionApp:
         req = getattr(self, "_arm_request", None)
         if req is not None and req.accepted:
             self._arm_request = None
-            self._next_request_s = -math.inf  # the next step at once
             if req.command == mavlink.MAV_CMD_DO_SET_MODE:
+                self._next_request_s = -math.inf  # the arm request at the next step
                 self._offboard_acked_s = att.time_s  # PX4's heartbeat (1 Hz) may show it later
+            else:  # armed: PX4's next heartbeat shows it; ask again only if it does not
+                self._next_request_s = self.clock() + run.arm_retry_s
         elif req is not None and req.done:
             refusal = f"{'ARM' if req.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM else 'OFFBOARD'} " + (
                 f"{req.result_text} {self._reason()}".strip()

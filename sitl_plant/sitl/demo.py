@@ -207,6 +207,18 @@ def _wait_ready(plant: subprocess.Popen[bytes], out: Path, wall_limit_s: float) 
     raise DemoError(f"cdr-plant was not ready within {wall_limit_s:g} s; see {out / 'plant.log'}")
 
 
+def companion_stop_reason(summary_json: Path) -> str:
+    """Why the companion stopped, from its summary (its stop reason and its failures)."""
+    try:
+        summary = json.loads(summary_json.read_text())
+    except (OSError, ValueError):
+        return "it wrote no summary"
+    stop = summary.get("stop") or {}
+    reasons = [stop.get("reason") or "no stop reason"]
+    reasons += [f for f in summary.get("failures", []) if f not in reasons]
+    return "; ".join(map(str, reasons))
+
+
 #: The dead-process limit before the physics starts, in units of the stall limit.
 SETUP_STALL_FACTOR = 5.0
 
@@ -404,7 +416,10 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
             companion, lambda: physics_time(truth), stall_s, "the companion did not finish", peer=plant
         )
         if companion.returncode != 0:
-            raise DemoError(f"cdr-companion exited with {companion.returncode}; see {out / 'companion.log'}")
+            why = companion_stop_reason(companion_json)
+            raise DemoError(
+                f"cdr-companion exited with {companion.returncode} ({why}); see {out / 'companion.log'}"
+            )
     finally:
         if companion is not None:
             result["companion_exit"] = terminate(companion)

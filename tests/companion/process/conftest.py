@@ -67,6 +67,9 @@ class FakeAutopilot:
     last_rx_s: float | None = None
     closed: bool = False
     on_tick: Any = None
+    heartbeat_period_s: float = 0.0
+    """PX4's HEARTBEAT period (1 s on a MAVLink instance); 0: a fresh state at every service."""
+    _next_heartbeat_s: float = -math.inf
 
     # --- time and telemetry ----------------------------------------------------------------
     def wait_readable(self, timeout_s: float) -> bool:
@@ -89,7 +92,8 @@ class FakeAutopilot:
             self.on_tick(self)
         self._px4()
         self.fresh_attitude = []
-        if self.heartbeat:
+        if self.heartbeat and self.clock.t >= self._next_heartbeat_s:
+            self._next_heartbeat_s = self.clock.t + self.heartbeat_period_s
             n = 1 if self.state is None else self.state.heartbeats + 1
             self.state = AutopilotState(self.armed, self.mode, 0, M.MAV_STATE_ACTIVE, n)
             self.last_rx_s = self.clock.t

@@ -73,6 +73,17 @@ def test_run_arm_enters_offboard_first_then_arms_retrying_with_px4s_reason(rig_f
     assert max(b[0] - a[0] for a, b in zip(r.link.setpoints, r.link.setpoints[1:], strict=False)) < 0.01
 
 
+def test_an_accepted_arm_is_not_sent_again_before_px4s_heartbeat_can_show_it(rig_factory):
+    """PX4 reports armed in its 1 Hz HEARTBEAT: after an ACCEPTED arm the companion waits for
+    it (one request per run.arm_retry_s), not one more ARM per control cycle until it comes."""
+    r = rig_factory(["run.arm=true"], heartbeat_period_s=1.0)
+    assert r.app.setup()
+    r.run_until(in_mission)
+    kinds = [c for _t, c in r.link.commands]
+    assert kinds == ["mode OFFBOARD", "arm"], kinds
+    assert r.app.stats.arm_requests == 2
+
+
 def test_arming_that_never_succeeds_ends_in_a_safe_stop(rig_factory):
     r = rig_factory(["run.arm=true", "run.arm_timeout_s=2.0"], arm_refusals=10**6)
     assert r.app.setup()

@@ -314,3 +314,20 @@ def test_wait_with_progress_fails_only_when_sim_time_stalls():
     finally:
         proc.kill()
         proc.wait()
+
+
+def test_a_companion_failure_is_reported_with_its_stop_reason(tmp_path):
+    """A companion that exits non-zero is reported with why it stopped (its summary's stop
+    reason and failures), so a run whose logs are gone still says what went wrong."""
+    path = tmp_path / "companion_summary.json"
+    assert demo.companion_stop_reason(path) == "it wrote no summary"
+    path.write_text("{not json")
+    assert demo.companion_stop_reason(path) == "it wrote no summary"
+    summary = {
+        "stop": {"reason": "paddle drives not ready within 2 s: lost ['left']"},
+        "failures": ["paddle drives not ready within 2 s: lost ['left']", "closing a link failed"],
+    }
+    path.write_text(json.dumps(summary))
+    assert demo.companion_stop_reason(path) == (
+        "paddle drives not ready within 2 s: lost ['left']; closing a link failed"
+    )
