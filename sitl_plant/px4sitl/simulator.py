@@ -29,6 +29,7 @@ Rotor mapping: PX4 motor i (quad-X order) → paper rotor via ``PAPER_TO_PX4_MOT
 from __future__ import annotations
 
 import argparse
+import bisect
 import itertools
 import json
 import math
@@ -479,6 +480,8 @@ class HilSimulator:
         self._pace_anchor: tuple[float, float] | None = None
         self._last_output_us: int | None = None
         self._output_gaps_us: deque[int] = deque(maxlen=64)
+        self._weighed_gaps_us: list[int] | None = None
+        """The gaps :meth:`outputs_due` weighs, sorted; None: to be taken from the history again."""
         self.wall_clock: Callable[[], float] = time.monotonic
         """The wall clock of the pacing (s); tests inject their own."""
         self.attitude_age_ms: dict[int, int] = {}
@@ -614,6 +617,7 @@ class HilSimulator:
         t = int(msg.time_usec)
         if self._last_output_us is not None and t > self._last_output_us:
             self._output_gaps_us.append(t - self._last_output_us)
+            self._weighed_gaps_us = None
         self._last_output_us = t
         self.px4_armed = bool(msg.mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         self.px4_lockstep_flag = bool(msg.flags & 1)
@@ -635,15 +639,19 @@ class HilSimulator:
         if self._last_output_us is None or not self._output_gaps_us:
             return True
         half_step = 500_000 / self.config.sensor_hz
-        gaps = self._output_gaps_us
-        last = gaps[-1]
-        after_last = [b for a, b in itertools.pairwise(gaps) if abs(a - last) < half_step]
+        weighed = self._weighed_gaps_us
+        if weighed is None:  # a gap came since the last call: weigh the history again
+            gaps = self._output_gaps_us
+            last = gaps[-1]
+            after_last = [b for a, b in itertools.pairwise(gaps) if abs(a - last) < half_step]
+            weighed = self._weighed_gaps_us = sorted(after_last or gaps)
         age = self.time_usec - self._last_output_us
-        longer = [g for g in (after_last or gaps) if g > age - half_step]
+        shorter = bisect.bisect_right(weighed, age - half_step)  # gaps over before this step
+        longer = len(weighed) - shorter
         if not longer:
             return True
-        ending_now = sum(1 for g in longer if g < age + half_step)
-        return 2 * ending_now >= len(longer)
+        ending_now = bisect.bisect_left(weighed, age + half_step) - shorter
+        return 2 * ending_now >= longer
 
     def _wait_for_actuators(self) -> None:
         """Take PX4's outputs of this step. While PX4 is armed (its last HIL_ACTUATOR_CONTROLS

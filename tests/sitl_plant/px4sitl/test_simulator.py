@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 import random
 import socket
@@ -451,6 +452,47 @@ def test_the_relay_marks_a_disarm_command_until_the_next_setpoint() -> None:
     finally:
         tx.close()
         relay.close()
+
+
+def _outputs_due_by_definition(gaps: list[int], age_us: int, half_step_us: float) -> bool:
+    """outputs_due's rule as its docstring states it, on the whole history at every call."""
+    after_last = [b for a, b in itertools.pairwise(gaps) if abs(a - gaps[-1]) < half_step_us]
+    longer = [g for g in (after_last or gaps) if g > age_us - half_step_us]
+    ending_now = [g for g in longer if g < age_us + half_step_us]
+    return not longer or 2 * len(ending_now) >= len(longer)
+
+
+@pytest.mark.parametrize("sensor_hz", [250.0, 500.0, 1000.0])
+def test_outputs_due_weighs_the_gap_history_as_its_rule_states(sensor_hz: float) -> None:
+    """outputs_due keeps the gaps it weighs sorted between outputs; its answer is the rule's on
+    the whole history for random gap sequences (PX4's 4 ms with rare 2 ms, 2 and 6 ms in turn,
+    jitter) at every step between outputs, ages past every gap included."""
+    rng = random.Random(7)
+    mav = mavlink.MAVLink(None)
+    step_us = round(1e6 / sensor_hz)
+    for trial in range(30):
+        sim = HilSimulator(HilConfig(sensor_hz=sensor_hz))
+        t, seen = 4000, []
+        sim._step = t // step_us - 1
+        sim._take_outputs(mav.hil_actuator_controls_encode(t, [0.0] * 16, 128, 1))
+        pattern = trial % 3
+        for k in range(rng.randint(1, 90)):
+            gap = (
+                rng.choice([4000] * 20 + [2000])
+                if pattern == 0
+                else (2000 if k % 2 else 6000)
+                if pattern == 1
+                else step_us * rng.randint(1, 6)
+            )
+            prev, t = t, t + gap
+            sim._step = t // step_us - 1
+            sim._take_outputs(mav.hil_actuator_controls_encode(t, [0.0] * 16, 128, 1))
+            seen.append(t - prev)
+            for ahead in range(0, 8):  # the steps after these outputs, until past every gap
+                sim._step = t // step_us - 1 + ahead
+                age = sim.time_usec - t
+                expect = _outputs_due_by_definition(seen[-64:], age, 500_000 / sensor_hz)
+                assert sim.outputs_due() == expect, (trial, k, ahead)
 
 
 def test_outputs_are_awaited_only_on_steps_px4s_rate_loop_runs() -> None:
