@@ -9,7 +9,9 @@ paths share one configuration. The scalar path (``sim.run_flight``) stays the re
 disturbance.
 
 Physics at ``rates.physics_hz``, the controller at ``rates.controller_hz`` with its
-commands held (zero-order hold), as in ``run_flight``. The metrics are the ones of
+commands held (zero-order hold), as in ``run_flight``; optional ``sim.SensorNoise`` on the
+attitude and rates the controller measures, drawn as ``run_flight`` draws it (the plant, the
+metrics and the traces keep the true state). The metrics are the ones of
 ``scenarios.circle_metrics``, accumulated while the runs go (no trace is kept), plus each
 limit's own margin. Every branch of the scalar laws is an elementwise ``numpy.where``; the
 batched controller refuses a configuration it does not implement (ValueError), so a caller
@@ -19,6 +21,7 @@ can fall back to the scalar path.
 from __future__ import annotations
 
 import math
+import random
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -39,6 +42,7 @@ from companion.control.laws.attitude import NTSMBC
 from companion.control.laws.yaw import AISMBC
 from companion.control.position import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD, PositionReference
 from companion.control.rbf import RBFParams
+from sitl_plant.offline.sim import SensorNoise
 from sitl_plant.physics.disturbance import CHANNELS, DisturbanceSpec
 from sitl_plant.physics.dynamics import N_STATES, _kernel, initial_state, lag_gains
 from vehicle.limits import YAW_RATE_LIMIT_RAD_S as YAW_RATE_LIMIT
@@ -371,6 +375,59 @@ class RunNoise:
         return np.stack([g.standard_normal((n_steps, n_streams)) for g in self.gens], axis=-1)
 
 
+class DisturbanceDraws:
+    """The standard normal draws of ``physics.disturbance.Disturbance(specs, seed)`` per run
+    (``random.Random(seed).gauss``, one per noisy spec per physics step, in the specs' order),
+    so that the fleet sees the disturbance ``run_flight(..., seed=seed)`` applies. Runs with
+    the same seed share one stream (they see the same sequence, as scalar runs of one seed)."""
+
+    def __init__(self, seeds: Sequence[int]) -> None:
+        self.seeds = list(seeds)
+        self.gens = {s: random.Random(s) for s in dict.fromkeys(self.seeds)}
+
+    def __call__(self, n_steps: int, n_streams: int) -> Array:
+        """(n_steps, n_streams, N)."""
+        z = {  # step-major: a physics step's draws, spec after spec, then the next step's
+            s: np.array([g.gauss(0.0, 1.0) for _ in range(n_steps * n_streams)]).reshape(n_steps, n_streams)
+            for s, g in self.gens.items()
+        }
+        return np.stack([z[s] for s in self.seeds], axis=-1)
+
+
+class SensorNoiseDraws:
+    """``run_flight``'s sensor noise for N runs: offsets (steps, 6, N) on the measured roll,
+    pitch, yaw, p, q, r. Each run's ``SensorNoise`` is a stream ``numpy.random.default_rng(seed)``
+    drawing per controller step ``normal(0, attitude_rad, 3)`` (if attitude_rad > 0) then
+    ``normal(0, rate_rad_s, 3)`` (if rate_rad_s > 0); runs with the same ``SensorNoise`` share
+    one stream (they see the same sequence, as scalar runs with the same noise)."""
+
+    def __init__(self, noise: SensorNoise | Sequence[SensorNoise], n: int) -> None:
+        per_run = [noise] * n if isinstance(noise, SensorNoise) else list(noise)
+        if len(per_run) != n:
+            raise ValueError(f"{len(per_run)} sensor noises for {n} runs")
+        self.n = n
+        self.groups = [
+            (sn, np.random.default_rng(sn.seed), np.array([i for i, x in enumerate(per_run) if x == sn]))
+            for sn in dict.fromkeys(per_run)
+        ]
+
+    def draw(self, n_steps: int) -> Array:
+        """The offsets of the next ``n_steps`` controller steps, (n_steps, 6, N)."""
+        out = np.zeros((n_steps, 6, self.n))
+        for sn, rng, idx in self.groups:
+            att, rate = sn.attitude_rad > 0, sn.rate_rad_s > 0
+            if not (att or rate):
+                continue
+            # a step's normal(0, σ, 3) calls, back to back, are σ times consecutive standard
+            # normals of the one stream (numpy's normal is loc + scale · z)
+            z = rng.standard_normal((n_steps, 3 * (att + rate)))
+            if att:
+                out[:, 0:3, idx] = (0.0 + sn.attitude_rad * z[:, 0:3])[:, :, None]
+            if rate:
+                out[:, 3:6, idx] = (0.0 + sn.rate_rad_s * z[:, 3 * att : 3 * att + 3])[:, :, None]
+        return out
+
+
 def disturbance_block(specs: Sequence[DisturbanceSpec], t: Array, z: Array | None, n: int) -> Array:
     """Accelerations (steps, 6, N) on (surge … yaw) for physics times ``t`` (steps,), with
     ``z`` (steps, noisy specs, N) the standard normal draws of the specs with a variance."""
@@ -525,12 +582,16 @@ def simulate_fleet(
     settle_tol: float = 0.1,
     record: Sequence[str] = (),
     block_steps: int = 250,
+    sensor_noise: SensorNoise | Sequence[SensorNoise] | None = None,
 ) -> dict[str, Array]:
     """Run len(plants) closed loops of ``controller`` (a ``BATCHED_CONTROLLERS`` id) at once.
 
     Returns the circle metrics per run (arrays of N) and, for each name in ``record``
     (``x``, ``y``, ``roll``, ``pitch``, ``yaw``, ``r``, ``u1_n``, ``tau_*``), its (steps, N) trace
-    at the controller rate. ``noise``: ``draw(n_steps, n_streams)`` giving (steps, streams, N)."""
+    at the controller rate. ``noise``: ``draw(n_steps, n_streams)`` giving (steps, streams, N).
+    ``sensor_noise`` (default None: exact measurements): one ``SensorNoise`` for every run or
+    one per run, added to the roll, pitch, yaw, p, q, r the controller reads, as ``run_flight``
+    adds it to ``vehicle_state``'s (``SensorNoiseDraws``); position and velocity stay exact."""
     if controller not in BATCHED_CONTROLLERS:
         raise ValueError(f"controller {controller!r} is not batched; batched: {BATCHED_CONTROLLERS}")
     n = len(plants)
@@ -555,6 +616,8 @@ def simulate_fleet(
     r_min, r_max = P.rotor_speed_min_rad_s, P.rotor_speed_max_rad_s
     w_lim = P.wheel_speed_max_rad_s
     dist = np.zeros((0, 6, n))
+    sensed = SensorNoiseDraws(sensor_noise, n) if sensor_noise is not None else None
+    meas_noise = np.zeros((0, 6, n))
     for k in range(steps):
         j = (k * nsub) % (block_steps * nsub)
         if j == 0:  # a block of disturbance for the next physics steps
@@ -562,10 +625,17 @@ def simulate_fleet(
             t_phys = (k * nsub + np.arange(m, dtype=np.float64)) * h
             z = draw(m, n_noisy) if n_noisy and draw is not None else None
             dist = disturbance_block(disturbance, t_phys, z, n)
+            if sensed is not None:
+                meas_noise = sensed.draw(m // nsub)
         t = k * dt
-        vx, vy = ned_velocity(s)
+        vx, vy = ned_velocity(s)  # the true velocity, as vehicle_state's (noise is on attitude/rates)
         ref = reference(t)
-        out = fc.step(s, vx, vy, ref, dt)
+        if sensed is None:
+            out = fc.step(s, vx, vy, ref, dt)
+        else:  # the controller reads s[6:12] raw (no wrap), as vehicle_state's fields
+            seen = s.copy()
+            seen[6:12] += meas_noise[k % block_steps]
+            out = fc.step(seen, vx, vy, ref, dt)
         stats.add(k, t, s, ref, out)
         for key, arr in rec.items():
             arr[k] = s[_STATE_INDEX[key]] if key in _STATE_INDEX else out[key]

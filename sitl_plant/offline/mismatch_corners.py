@@ -7,7 +7,10 @@ Runs the circle scenario (40 s, its disturbance, seed 0) with NTSMBC+RBF / AISMB
 (``FlightConfig.for_circle("proposed")``) at the 16 corners of the ±30 % box, the nominal
 point and the 8 one-at-a-time ±30 % points, each without and with sensor noise
 (``sim.SensorNoise``), and judges the plant's true state against the limits: roll ±12°,
-pitch [−15°, 5°], |yaw rate| ≤ 0.3 rad/s. ``scripts/mismatch-report`` writes the table.
+pitch [−15°, 5°], |yaw rate| ≤ 0.3 rad/s. ``scripts/mismatch-report`` writes the table
+(``run_point``: the scalar ``sim.run_flight``); ``run_points_fleet`` runs many points at once on
+``fleet.simulate_fleet`` with the same plants, disturbance draws and sensor noise, and gives
+the same rows (without ``breached_cycles``).
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ import numpy as np
 
 from companion.control.flight import FlightConfig, FlightController
 from companion.control.position import circle_reference
-from sitl_plant.offline.sim import SensorNoise, run_flight
+from sitl_plant.offline.fleet import DisturbanceDraws, simulate_fleet
+from sitl_plant.offline.sim import DEFAULT_RATES, SensorNoise, run_flight
 from sitl_plant.physics.disturbance import DisturbanceSpec
 from sitl_plant.physics.dynamics import initial_state
 from sitl_plant.physics.mismatch import GROUPS, Mismatch
@@ -79,10 +83,98 @@ def run_point(
         seed=seed,
         sensor_noise=noise,
     )
-    t, roll, pitch, r = tr.t, tr["roll"], tr["pitch"], tr["r"]
-    err = np.hypot(tr["x"] - tr["x_ref"], tr["y"] - tr["y_ref"])
+    row = point_row(
+        factors, noise, tr.t, tr["x"], tr["y"], tr["x_ref"], tr["y_ref"], tr["roll"], tr["pitch"], tr["r"]
+    )
+    row["breached_cycles"] = int(np.sum(tr["breached"]))
+    return row
+
+
+#: The fleet traces ``run_points_fleet`` needs for the rows.
+FLEET_RECORD: tuple[str, ...] = ("x", "y", "roll", "pitch", "r")
+
+
+def simulate_points(
+    points: list[dict[str, float]],
+    noise: SensorNoise | None,
+    duration_s: float = 40.0,
+    seed: int = 0,
+    record: tuple[str, ...] = (),
+) -> dict[str, np.ndarray]:
+    """``run_point``'s runs of ``points`` in one ``fleet.simulate_fleet`` batch: the same plants,
+    start, rates, the disturbance ``run_flight`` draws for ``seed`` (``fleet.DisturbanceDraws``)
+    and the same sensor noise on every run; the fleet's result with the ``FLEET_RECORD`` traces
+    and those of ``record``."""
+    return simulate_fleet(
+        "proposed",
+        [plant_params(f) for f in points],
+        RobotParams(),
+        circle_reference,
+        duration_s,
+        CIRCLE_DISTURBANCE,
+        DisturbanceDraws([seed] * len(points)),
+        x0=(-2.0, -8.0),
+        physics_hz=DEFAULT_RATES.physics_hz,
+        controller_hz=DEFAULT_RATES.controller_hz,
+        record=tuple(dict.fromkeys(FLEET_RECORD + record)),
+        sensor_noise=noise,
+    )
+
+
+def fleet_rows(
+    points: list[dict[str, float]], noise: SensorNoise | None, res: dict[str, np.ndarray]
+) -> list[dict]:
+    """``run_point``'s rows (without ``breached_cycles``) from ``simulate_points``' traces, by
+    ``run_point``'s own definitions (the time and the reference of each controller step as in
+    ``run_flight``)."""
+    steps = res["trace_x"].shape[0]
+    dt = DEFAULT_RATES.substeps * (1.0 / DEFAULT_RATES.physics_hz)
+    t = np.array([k * dt for k in range(steps)])
+    refs = [circle_reference(float(tk)) for tk in t]
+    x_ref = np.array([r.x_m for r in refs])
+    y_ref = np.array([r.y_m for r in refs])
+    tr = {k: res[f"trace_{k}"] for k in FLEET_RECORD}
+    return [
+        point_row(
+            f,
+            noise,
+            t,
+            tr["x"][:, i],
+            tr["y"][:, i],
+            x_ref,
+            y_ref,
+            tr["roll"][:, i],
+            tr["pitch"][:, i],
+            tr["r"][:, i],
+        )
+        for i, f in enumerate(points)
+    ]
+
+
+def run_points_fleet(
+    points: list[dict[str, float]], noise: SensorNoise | None, duration_s: float = 40.0, seed: int = 0
+) -> list[dict]:
+    """``run_point`` of each of ``points`` (without ``breached_cycles``), all on the fleet at once."""
+    return fleet_rows(points, noise, simulate_points(points, noise, duration_s, seed))
+
+
+def point_row(
+    factors: dict[str, float],
+    noise: SensorNoise | None,
+    t: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    x_ref: np.ndarray,
+    y_ref: np.ndarray,
+    roll: np.ndarray,
+    pitch: np.ndarray,
+    r: np.ndarray,
+) -> dict:
+    """``run_point``'s row (without ``breached_cycles``) from a point's true-state traces at the
+    controller rate (``t``, s; positions and references, m; roll, pitch, rad; r, rad/s)."""
+    err = np.hypot(x - x_ref, y - y_ref)
     late = t >= 20.0
-    finite = bool(np.all(np.isfinite(np.stack([roll, pitch, r, tr["x"], tr["y"]]))))
+    finite = bool(np.all(np.isfinite(np.stack([roll, pitch, r, x, y]))))
     roll_ok = finite and bool(np.all((roll >= ROLL_LIMITS_RAD[0]) & (roll <= ROLL_LIMITS_RAD[1])))
     pitch_ok = finite and bool(np.all((pitch >= PITCH_LIMITS_RAD[0]) & (pitch <= PITCH_LIMITS_RAD[1])))
     rate_ok = finite and bool(np.all(np.abs(r) <= YAW_RATE_LIMIT_RAD_S))
@@ -106,7 +198,6 @@ def run_point(
         "first_pitch_cross_s": first_cross((pitch < PITCH_LIMITS_RAD[0]) | (pitch > PITCH_LIMITS_RAD[1])),
         "first_yaw_rate_cross_s": first_cross(np.abs(r) > YAW_RATE_LIMIT_RAD_S),
         "max_pos_err_after_20s_m": float(np.max(err[late])) if late.any() else None,
-        "breached_cycles": int(np.sum(tr["breached"])),
     }
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from companion.control.flight import FlightConfig, FlightController
 from companion.control.position import circle_reference
+from sitl_plant.offline import mismatch_corners
 from sitl_plant.offline.campaign import MismatchSpread, full_plant, mismatch_factors, noise_seed, run_seed
 from sitl_plant.offline.fleet import RunNoise, simulate_fleet
 from sitl_plant.offline.scenarios import SCENARIOS, circle_metrics
@@ -139,6 +140,41 @@ def test_seeded_noise_equals_the_scalar_loop_fed_the_same_draws() -> None:
             return out
 
         _compare(fleet, i, _scalar(p, dist_of_step))
+
+
+def test_sensor_noise_at_two_mismatch_corners_equals_run_flight() -> None:
+    """Two ±30 % corners (C_T −30 % and +30 %) with ``mismatch_corners.NOISE`` on the measured
+    attitude and rates and the circle disturbance of seed 0: the fleet, fed ``Disturbance``'s
+    own draws (``DisturbanceDraws``), against run_flight itself; the corner rows of both."""
+    points = [mismatch_corners.corners()[0], mismatch_corners.corners()[-1]]
+    noise = mismatch_corners.NOISE
+    assert noise.attitude_rad > 0 and noise.rate_rad_s > 0
+    duration = 12.0  # past the metrics' 10 s start; the fleet's ~2 ms a step is most of the cost
+    fleet = mismatch_corners.simulate_points(points, noise, duration, seed=0, record=RECORD)
+    rows = mismatch_corners.fleet_rows(points, noise, fleet)
+    for i, f in enumerate(points):
+        p = mismatch_corners.plant_params(f)
+        fc = FlightController(FlightConfig.for_circle("proposed"), NOMINAL)
+        tr = run_flight(
+            fc,
+            circle_reference,
+            duration,
+            p,
+            mismatch_corners.CIRCLE_DISTURBANCE,
+            initial_state(-2.0, -8.0, params=p),
+            seed=0,
+            sensor_noise=noise,
+        )
+        _compare(fleet, i, tr)
+        ref = mismatch_corners.point_row(
+            f, noise, tr.t, tr["x"], tr["y"], tr["x_ref"], tr["y_ref"], tr["roll"], tr["pitch"], tr["r"]
+        )
+        assert rows[i].keys() == ref.keys()
+        for key, v in ref.items():
+            if isinstance(v, float):
+                assert rows[i][key] == pytest.approx(v, rel=1e-7, abs=1e-9), key
+            else:
+                assert rows[i][key] == v, key
 
 
 def test_noise_is_per_run_and_chunking_independent() -> None:

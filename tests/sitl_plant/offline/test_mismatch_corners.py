@@ -1,7 +1,9 @@
 """±30 % plant mismatch (inertia, damping, C_T, C_R) and sensor noise on attitude and
 rates vs the proposed controllers on the circle (offline). scripts/mismatch-report writes the
-full table (docs/robustness.md summarises it): every run keeps the roll, pitch and yaw-rate
-limits; what breaks is tracking with C_T −30 % (3–6 m after 20 s)."""
+full table (docs/robustness.md summarises it) on the scalar path; the corner test runs its 16
+corners in one batch on the fleet (``run_points_fleet``, the scalar runs' plants, disturbance
+draws and noise; tests/sitl_plant/offline/test_fleet.py checks the two agree): every run keeps
+the roll, pitch and yaw-rate limits; what breaks is tracking with C_T −30 % (3–6 m after 20 s)."""
 
 import numpy as np
 import pytest
@@ -14,7 +16,7 @@ from sitl_plant.offline.mismatch_corners import (
     NOISE,
     corners,
     plant_params,
-    run_point,
+    run_points_fleet,
 )
 from sitl_plant.offline.sim import SensorNoise, run_flight
 from sitl_plant.physics.dynamics import initial_state
@@ -52,8 +54,9 @@ def test_sensor_noise_is_off_by_default_and_seeded():
 @pytest.mark.slow
 def test_proposed_controllers_keep_the_limits_at_every_corner_with_sensor_noise():
     """The 16 corners of ±30 % on inertia, damping, C_T and C_R, with σ = 0.003 rad attitude and
-    0.01 rad/s rate noise, 40 s circle: roll ±12°, pitch [−15°, 5°], |r| ≤ 0.3 rad/s held."""
-    rows = [run_point(f, NOISE, 40.0) for f in corners()]
+    0.01 rad/s rate noise, 40 s circle: roll ±12°, pitch [−15°, 5°], |r| ≤ 0.3 rad/s held.
+    ``run_point``'s rows (seed 0), all 16 on the fleet at once."""
+    rows = run_points_fleet(corners(), NOISE, 40.0)
     broken = [r["label"] for r in rows if not r["all_kept"]]
     worst_pitch = min(r["min_pitch_rad"] for r in rows)
     worst_roll = max(r["max_abs_roll_rad"] for r in rows)
