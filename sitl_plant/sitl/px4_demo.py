@@ -46,7 +46,7 @@ from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build, gcs_link
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
-from sitl_plant.sitl.demo import judge, read_csv, truth_summary
+from sitl_plant.sitl.demo import companion_stop_reason, judge, read_csv, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 from sitl_plant.sitl.procs import console_command, free_udp_port, read_tagged, terminate
 from vehicle.model import RobotParams
@@ -402,7 +402,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     comp = json.loads(comp_path.read_text()) if comp_path.exists() else {}
     t0 = mission_t0(out / "flight.csv")
     if t0 is None:
-        why = (comp.get("stop") or {}).get("reason") or "it wrote no summary"
+        why = companion_stop_reason(comp_path)
         raise RuntimeError(f"the companion never entered its mission ({why}); see {out / 'companion.log'}")
     spin0 = comp.get("spinup_start_autopilot_s")
     spinup = max(t0 - float(spin0), 0.0) if spin0 is not None else 0.0
