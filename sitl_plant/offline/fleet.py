@@ -21,7 +21,6 @@ can fall back to the scalar path.
 from __future__ import annotations
 
 import math
-import random
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -43,7 +42,7 @@ from companion.control.laws.yaw import AISMBC
 from companion.control.position import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD, PositionReference
 from companion.control.rbf import RBFParams
 from sitl_plant.offline.sim import SensorNoise
-from sitl_plant.physics.disturbance import CHANNELS, DisturbanceSpec
+from sitl_plant.physics.disturbance import CHANNELS, Disturbance, DisturbanceSpec
 from sitl_plant.physics.dynamics import N_STATES, _kernel, initial_state, lag_gains
 from vehicle.limits import YAW_RATE_LIMIT_RAD_S as YAW_RATE_LIMIT
 from vehicle.model import RobotParams
@@ -377,19 +376,18 @@ class RunNoise:
 
 class DisturbanceDraws:
     """The standard normal draws of ``physics.disturbance.Disturbance(specs, seed)`` per run
-    (``random.Random(seed).gauss``, one per noisy spec per physics step, in the specs' order),
-    so that the fleet sees the disturbance ``run_flight(..., seed=seed)`` applies. Runs with
-    the same seed share one stream (they see the same sequence, as scalar runs of one seed)."""
+    (``Disturbance.normal_draws``), so that the fleet sees the disturbance
+    ``run_flight(..., seed=seed)`` applies. Runs with the same seed share one stream (they see
+    the same sequence, as scalar runs of one seed)."""
 
-    def __init__(self, seeds: Sequence[int]) -> None:
+    def __init__(self, specs: Sequence[DisturbanceSpec], seeds: Sequence[int]) -> None:
         self.seeds = list(seeds)
-        self.gens = {s: random.Random(s) for s in dict.fromkeys(self.seeds)}
+        self.streams = {s: Disturbance(tuple(specs), s) for s in dict.fromkeys(self.seeds)}
 
     def __call__(self, n_steps: int, n_streams: int) -> Array:
         """(n_steps, n_streams, N)."""
-        z = {  # step-major: a physics step's draws, spec after spec, then the next step's
-            s: np.array([g.gauss(0.0, 1.0) for _ in range(n_steps * n_streams)]).reshape(n_steps, n_streams)
-            for s, g in self.gens.items()
+        z = {
+            s: np.array(d.normal_draws(n_steps)).reshape(n_steps, n_streams) for s, d in self.streams.items()
         }
         return np.stack([z[s] for s in self.seeds], axis=-1)
 

@@ -112,7 +112,7 @@ def simulate_points(
         circle_reference,
         duration_s,
         CIRCLE_DISTURBANCE,
-        DisturbanceDraws([seed] * len(points)),
+        DisturbanceDraws(CIRCLE_DISTURBANCE, [seed] * len(points)),
         x0=(-2.0, -8.0),
         physics_hz=DEFAULT_RATES.physics_hz,
         controller_hz=DEFAULT_RATES.controller_hz,

@@ -50,6 +50,14 @@ class Disturbance:
             for s in specs
         ]
 
+    def normal_draws(self, n_steps: int) -> list[float]:
+        """The standard normal draws of the next ``n_steps`` :meth:`sample` calls, from this
+        generator (which they advance as those calls would): one per spec with a variance per
+        step, in the specs' order, step after step; ``sample`` adds the spec's σ times each."""
+        n = sum(1 for term in self._terms if term[4] > 0.0)
+        gauss = self._rng.gauss
+        return [gauss(0.0, 1.0) for _ in range(n_steps * n)]
+
     def sample(self, t_s: float) -> list[float]:
         """Accelerations on (surge, sway, heave, roll, pitch, yaw) at time ``t_s``."""
         out = [0.0] * 6
