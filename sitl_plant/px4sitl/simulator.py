@@ -454,6 +454,8 @@ class HilCounters:
 class HilSimulator:
     """Serve one PX4 SITL instance: accept its TCP connection, then step the plant with it."""
 
+    MAX_EVENTS = 200
+
     def __init__(self, config: HilConfig, drives: Any = None, relay: CompanionRelay | None = None) -> None:
         self.config = config
         self.drives = drives
@@ -488,8 +490,15 @@ class HilSimulator:
         """PX4's clock at the step in which an ATTITUDE reached the relay minus that ATTITUDE's
         time_boot_ms (ms) → steps: how old the companion's attitude is when it answers."""
         self.paced_steps = 0
+        self.events: list[tuple[float, str]] = []
+        """The lockstep's timeouts as they happened: (PX4 time s, what), the first
+        ``MAX_EVENTS`` (the counters count them all): where a flight lost its lockstep."""
         self._attitude_timed_out_at: int | None = None
         self._attitude_timeouts_in_a_row = 0
+
+    def _event(self, what: str) -> None:
+        if len(self.events) < self.MAX_EVENTS:
+            self.events.append((self.time_usec * 1e-6, what))
 
     @property
     def time_usec(self) -> int:
@@ -668,6 +677,7 @@ class HilSimulator:
             left = deadline - time.monotonic()
             if left <= 0:
                 self.counters.actuator_timeouts += 1
+                self._event("actuator timeout")
                 return
             socks: list[Any] = [self._conn]
             if self.relay is not None:
@@ -718,6 +728,8 @@ class HilSimulator:
                 self.counters.attitude_timeouts += 1
                 self._attitude_timeouts_in_a_row += 1
                 self._attitude_timed_out_at = r.last_attitude_ms
+                gave_up = self._attitude_timeouts_in_a_row >= self.config.attitude_give_up
+                self._event("attitude timeout" + (": the stream is no longer waited for" if gave_up else ""))
                 return
             r.wait_readable(min(left, 0.005))
             r.pump()
@@ -759,6 +771,8 @@ class HilSimulator:
             left = deadline - self.wall_clock()
             if left <= 0:
                 self.counters.companion_timeouts += 1
+                missing = ("" if mav_ok() else " (setpoint)") + ("" if can_ok() else " (wheels)")
+                self._event("companion timeout" + missing)
                 self._companion_engaged = self._companion_engaged and r.setpoints > setpoints_before
                 self._can_engaged = self._can_engaged and can_ok()
                 break
@@ -1006,6 +1020,7 @@ def main(argv: list[str] | None = None) -> int:
             "wall_time_s": wall,
             "counters": sim.counters.__dict__,
             "px4_lockstep": sim.px4_lockstep_flag,
+            "events": sim.events,
         }
         if relay is not None:
             summary["relay"] = {

@@ -121,6 +121,9 @@ def truth_summary(
         "max_abs_roll_rad": float(np.max(np.abs(lim["roll"]))),
         "min_pitch_rad": float(np.min(lim["pitch"])),
         "max_abs_yaw_rate_rad_s": float(np.max(np.abs(lim["r"]))),
+        # when the peaks came, on the mission clock (s; negative: in the spin-up)
+        "max_abs_roll_at_s": float(lim["t_s"][np.argmax(np.abs(lim["roll"]))] - t0),
+        "max_abs_yaw_rate_at_s": float(lim["t_s"][np.argmax(np.abs(lim["r"]))] - t0),
         # rows are whole physics steps apart: to the µs, free of the float sum's last digit
         "duration_s": round(float(t[-1] + (t[1] - t[0] if t.size > 1 else 0.0)), 6),
     }

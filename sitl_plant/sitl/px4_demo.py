@@ -217,6 +217,25 @@ def mission_t0(flight_csv: Path) -> float | None:
     return None
 
 
+#: the companion summary's counts of its own trouble that the PX4 demo's summary carries
+COMPANION_COUNTERS = (
+    "skipped_attitude",
+    "stale_events",
+    "drive_faults",
+    "setpoints_not_sent",
+    "guard_rejects",
+)
+
+
+def attitude_gaps_ms(flight_csv: Path, t_from: float, t_to: float) -> dict[int, int]:
+    """Gaps between the ATTITUDEs the companion's cycles ran on over PX4 time [t_from, t_to)
+    (its flight log's time_boot_ms), ms rounded → count: the control period the mission got."""
+    t = read_csv(flight_csv, ("autopilot_time_s",))["autopilot_time_s"]
+    t = t[(t >= t_from - 1e-9) & (t < t_to - 1e-9)]
+    gaps, counts = np.unique(np.round(np.diff(t) * 1000.0).astype(int), return_counts=True)
+    return dict(zip(gaps.tolist(), counts.tolist(), strict=True))
+
+
 def shift_truth(
     truth: np.ndarray, t0: float, out_csv: Path, duration_s: float, spinup_s: float = 0.0
 ) -> None:
@@ -429,7 +448,13 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         companion_state=comp.get("state"),
         companion_stop=comp.get("stop"),
         mission_cycles=comp.get("mission_cycles"),
+        # what the companion counted of its own trouble (a failed limit's report shows them)
+        companion_counters={k: comp.get(k) for k in COMPANION_COUNTERS},
         simulator=simsum.get("counters"),
+        # the lockstep's timeouts on the mission clock (s): where it was lost, if it was
+        simulator_events=[(round(t - t0, 3), what) for t, what in simsum.get("events", [])],
+        relay=simsum.get("relay"),
+        attitude_gaps_in_mission_ms=attitude_gaps_ms(out / "flight.csv", t0, t0 + args.duration),
         **result,
     )
     return summary

@@ -126,6 +126,21 @@ def flight(case: str, runs: dict[str, Run]) -> dict[str, Any]:
     return summary
 
 
+def lockstep_report(s: dict[str, Any]) -> str:
+    """What a failed limit's message shows of the flight's timing: the peaks' times, the
+    simulator's lockstep timeouts, the ATTITUDE gaps the mission's cycles ran on, how old each
+    ATTITUDE was when it reached the companion (ms → count), and both processes' counters. A
+    CI run keeps only its output, so this is all a failure there tells."""
+    relay = s.get("relay") or {}
+    return (
+        f"; peaks: |roll| at {s.get('max_abs_roll_at_s')} s, |r| at {s.get('max_abs_yaw_rate_at_s')} s"
+        f"; simulator events (mission s): {s.get('simulator_events', [])[:20]}"
+        f"; ATTITUDE gaps in the mission: {s.get('attitude_gaps_in_mission_ms')}"
+        f"; ATTITUDE age at the relay: {relay.get('attitude_age_ms')}"
+        f"; companion: {s.get('companion_counters')}, simulator: {s.get('simulator')}"
+    )
+
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(DEMO_TIMEOUT_S + 60.0)]
 
 
@@ -135,13 +150,13 @@ def test_px4_demo_tracks_the_circle_within_a_decimetre_after_20_s(
 ) -> None:
     s = flight(case, demo_runs)
     assert s["stopped_early"] is None
-    assert s["max_position_error_after_20s_m"] <= 0.1
+    assert s["max_position_error_after_20s_m"] <= 0.1, lockstep_report(s)
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_keeps_the_roll_and_pitch_limits(case: str, demo_runs: dict[str, Run]) -> None:
     s = flight(case, demo_runs)
-    assert s["roll_limit_kept"], s["max_abs_roll_rad"]
+    assert s["roll_limit_kept"], f"max |roll| {s['max_abs_roll_rad']:.3f} rad{lockstep_report(s)}"
     assert s["pitch_limit_kept"]
 
 
@@ -164,7 +179,7 @@ def test_px4_demo_px4s_attitude_estimate_follows_the_truth(case: str, demo_runs:
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_keeps_the_yaw_rate_limit(case: str, demo_runs: dict[str, Run]) -> None:
     s = flight(case, demo_runs)
-    assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s"
+    assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s{lockstep_report(s)}"
 
 
 @pytest.mark.parametrize("case", CASES)

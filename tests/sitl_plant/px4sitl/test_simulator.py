@@ -346,6 +346,11 @@ def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
         sim._step = (relay.last_attitude_ms + 8) // 2 - 1
         sim._wait_for_attitude()
     assert sim.counters.attitude_timeouts == 4 and sim.config.attitude_give_up == 3
+    # each timeout is recorded at PX4's clock of its step, the one that gave up as such
+    assert [round(t * 1000) for t, _ in sim.events] == [32, 52, 56, 60]
+    assert [what for _, what in sim.events] == ["attitude timeout"] * 3 + [
+        "attitude timeout: the stream is no longer waited for"
+    ]
     relay.arrival = (relay.now, 60)
     relay.pump()
     sim._step = 34  # 70 ms: overdue, but given up
@@ -396,6 +401,7 @@ def test_a_companion_that_commanded_a_disarm_is_not_waited_for_and_px4_runs_in_r
     sim._wait_for_companion(1, 100, ())
     assert relay.now - start < 0.01 and sim.counters.waits_ended_disarm == 1
     assert sim.counters.companion_timeouts == 1  # the first wait's only
+    assert sim.events == [(sim.time_usec * 1e-6, "companion timeout (setpoint)")]
     relay.attitudes = 3
     waits = relay.waits
     sim._wait_for_companion(2, 100, ())  # and is not waited for while it waits for the HEARTBEAT

@@ -207,6 +207,7 @@ def test_truth_summary_flags_a_limit_crossing(tmp_path):
     s = truth_summary(_truth(tmp_path / "truth.csv", rows))
     assert not s["roll_limit_kept"] and s["pitch_limit_kept"] and s["yaw_rate_limit_kept"]
     assert judge(s) == ["roll limit crossed"]
+    assert s["max_abs_roll_at_s"] == pytest.approx(0.02)  # when it crossed, on the mission clock
 
 
 def test_judge_counts_from_the_mission_start(tmp_path):
