@@ -271,16 +271,23 @@ def after_mission(truth: np.ndarray, t_end: float) -> dict[str, Any]:
 
 def estimate_error(flight_csv: Path, truth: np.ndarray, t_from: float, t_to: float) -> dict[str, float]:
     """How far PX4's attitude estimate (the companion's flight log) was from the plant's truth
-    (``truth`` as in ``shift_truth``) over PX4 time [t_from, t_to): largest |roll| and |pitch|
-    difference, rad, the truth interpolated to each sample's PX4 time."""
-    fl = read_csv(flight_csv, ("autopilot_time_s", "roll", "pitch"))
+    (``truth`` as in ``shift_truth``) over PX4 time [t_from, t_to): largest |roll|, |pitch| and
+    |yaw| difference (rad; yaw wrapped to ±π: an estimator's heading reset shows as a step) and
+    |r| difference (rad/s: PX4's filtered rate against the true one at the same stamp), the truth
+    interpolated to each sample's PX4 time."""
+    fl = read_csv(flight_csv, ("autopilot_time_s", "roll", "pitch", "yaw", "r"))
     fl = fl[(fl["autopilot_time_s"] >= t_from - 1e-9) & (fl["autopilot_time_s"] < t_to - 1e-9)]
     if fl.size == 0:
         return {}
+    t, t_truth = fl["autopilot_time_s"], truth["px4_time_s"]
     out = {}
     for k in ("roll", "pitch"):
-        est = np.interp(fl["autopilot_time_s"], truth["px4_time_s"], truth[k])
-        out[f"max_{k}_estimate_error_rad"] = float(np.max(np.abs(fl[k] - est)))
+        out[f"max_{k}_estimate_error_rad"] = float(np.max(np.abs(fl[k] - np.interp(t, t_truth, truth[k]))))
+    yaw = np.interp(t, t_truth, np.unwrap(truth["yaw"]))
+    out["max_yaw_estimate_error_rad"] = float(np.max(np.abs(np.angle(np.exp(1j * (fl["yaw"] - yaw))))))
+    out["max_yaw_rate_estimate_error_rad_s"] = float(
+        np.max(np.abs(fl["r"] - np.interp(t, t_truth, truth["r"])))
+    )
     return out
 
 

@@ -129,7 +129,8 @@ def flight(case: str, runs: dict[str, Run]) -> dict[str, Any]:
 def lockstep_report(s: dict[str, Any]) -> str:
     """What a failed limit's message shows of the flight's timing: the peaks' times, the
     simulator's lockstep timeouts, the ATTITUDE gaps the mission's cycles ran on, how old each
-    ATTITUDE was when it reached the companion (ms → count), and both processes' counters. A
+    ATTITUDE was when it reached the companion (ms → count), how far PX4's yaw and yaw rate
+    were from the truth (a heading reset or a stale rate), and both processes' counters. A
     CI run keeps only its output, so this is all a failure there tells."""
     relay = s.get("relay") or {}
     return (
@@ -137,6 +138,8 @@ def lockstep_report(s: dict[str, Any]) -> str:
         f"; simulator events (mission s): {s.get('simulator_events', [])[:20]}"
         f"; ATTITUDE gaps in the mission: {s.get('attitude_gaps_in_mission_ms')}"
         f"; ATTITUDE age at the relay: {relay.get('attitude_age_ms')}"
+        f"; PX4's estimate off the truth by up to {s.get('max_yaw_estimate_error_rad')} rad in yaw, "
+        f"{s.get('max_yaw_rate_estimate_error_rad_s')} rad/s in r"
         f"; companion: {s.get('companion_counters')}, simulator: {s.get('simulator')}"
     )
 
