@@ -18,6 +18,7 @@ import pytest
 
 from companion.control.position import PositionLoop
 from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
+from sitl_plant.sitl.demo import read_csv
 
 BUILDS = {b.version for b in list_builds()}
 DEMO_TIMEOUT_S = 900.0
@@ -126,6 +127,10 @@ def flight(case: str, runs: dict[str, Run]) -> dict[str, Any]:
     return summary
 
 
+def _num(x: Any) -> str:
+    return "?" if x is None else f"{x:.3f}"
+
+
 def lockstep_report(s: dict[str, Any]) -> str:
     """What a failed limit's message shows of the flight's timing: the peaks' times, the
     simulator's lockstep timeouts, the ATTITUDE gaps the mission's cycles ran on, how old each
@@ -134,13 +139,29 @@ def lockstep_report(s: dict[str, Any]) -> str:
     CI run keeps only its output, so this is all a failure there tells."""
     relay = s.get("relay") or {}
     return (
-        f"; peaks: |roll| at {s.get('max_abs_roll_at_s')} s, |r| at {s.get('max_abs_yaw_rate_at_s')} s"
+        f"; peaks (mission s): |roll| at {_num(s.get('max_abs_roll_at_s'))}, "
+        f"|r| at {_num(s.get('max_abs_yaw_rate_at_s'))}"
         f"; simulator events (mission s): {s.get('simulator_events', [])[:20]}"
-        f"; ATTITUDE gaps in the mission: {s.get('attitude_gaps_in_mission_ms')}"
-        f"; ATTITUDE age at the relay: {relay.get('attitude_age_ms')}"
-        f"; PX4's estimate off the truth by up to {s.get('max_yaw_estimate_error_rad')} rad in yaw, "
-        f"{s.get('max_yaw_rate_estimate_error_rad_s')} rad/s in r"
-        f"; companion: {s.get('companion_counters')}, simulator: {s.get('simulator')}"
+        f"; ATTITUDE gaps in the mission (ms: count): {s.get('attitude_gaps_in_mission_ms')}"
+        f"; ATTITUDE age at the relay (ms: count): {relay.get('attitude_age_ms')}"
+        f"; PX4's estimate off the truth by up to {_num(s.get('max_yaw_estimate_error_rad'))} rad "
+        f"in yaw, {_num(s.get('max_yaw_rate_estimate_error_rad_s'))} rad/s in r"
+        f"; companion: {s.get('companion_counters')}; simulator: {s.get('simulator')}"
+    )
+
+
+def around_peak(out: Path, t_peak_s: float | None, columns: tuple[str, ...], half_s: float = 0.4) -> str:
+    """The truth log's ``columns`` every 40 ms over ±``half_s`` of a peak (mission s): a ringing
+    loop and a single kick read differently."""
+    if t_peak_s is None or not (out / "truth.csv").exists():
+        return "no truth log"
+    d = read_csv(out / "truth.csv", ("t_s", *columns))
+    near = d[(d["t_s"] >= t_peak_s - half_s) & (d["t_s"] <= t_peak_s + half_s)]
+    if near.size > 1:  # one row per sensor step (2 ms at the demo's 500 Hz)
+        near = near[:: max(round(0.04 / float(near["t_s"][1] - near["t_s"][0])), 1)]
+    return "; ".join(
+        f"{c} from {t_peak_s - half_s:.2f} s every 40 ms: {[round(float(v), 3) for v in near[c]]}"
+        for c in columns
     )
 
 
@@ -182,7 +203,9 @@ def test_px4_demo_px4s_attitude_estimate_follows_the_truth(case: str, demo_runs:
 @pytest.mark.parametrize("case", CASES)
 def test_px4_demo_keeps_the_yaw_rate_limit(case: str, demo_runs: dict[str, Run]) -> None:
     s = flight(case, demo_runs)
-    assert s["yaw_rate_limit_kept"], f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s{lockstep_report(s)}"
+    if not s["yaw_rate_limit_kept"]:
+        around = around_peak(run_of(case, demo_runs)[3], s.get("max_abs_yaw_rate_at_s"), ("r", "wl", "wr"))
+        pytest.fail(f"max |r| {s['max_abs_yaw_rate_rad_s']:.3f} rad/s{lockstep_report(s)}; {around}")
 
 
 @pytest.mark.parametrize("case", CASES)
