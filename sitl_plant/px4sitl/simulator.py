@@ -495,6 +495,10 @@ class HilSimulator:
         ``MAX_EVENTS`` (the counters count them all): where a flight lost its lockstep."""
         self._attitude_timed_out_at: int | None = None
         self._attitude_timeouts_in_a_row = 0
+        self._answered: tuple[int, int, tuple[int, ...]] | None = None
+        """(ATTITUDEs forwarded, setpoints, wheel commands per drive) when the companion's last
+        answer was waited for: an ATTITUDE forwarded after it, in whatever part of a step the
+        relay was pumped, is waited for in the next wait (not only those of one step's window)."""
 
     def _event(self, what: str) -> None:
         if len(self.events) < self.MAX_EVENTS:
@@ -752,7 +756,14 @@ class HilSimulator:
             return
         r.pump()
         if r.attitudes == attitudes_before or r.setpoints == 0:
-            return  # no ATTITUDE out, or the companion has not started
+            # no ATTITUDE out since the last answer, or the companion has not started
+            self._answered = (
+                r.attitudes if r.setpoints == 0 else attitudes_before,
+                r.setpoints,
+                self._can_counts(),
+            )
+            return
+        covered = r.attitudes
 
         def mav_ok() -> bool:
             # A disarm command answers too: the companion's safe stop sends no setpoint until
@@ -762,7 +773,9 @@ class HilSimulator:
             return r.setpoints > setpoints_before or not self._companion_engaged or r.disarm_pending
 
         def can_ok() -> bool:
-            if self.drives is None or not self._can_engaged:
+            # after its disarm command the companion's safe stop has set the wheels to 0 and the
+            # drives to IDLE: it sends no wheel command per ATTITUDE until its next setpoint
+            if self.drives is None or not self._can_engaged or r.disarm_pending:
                 return True
             return all(a > b for a, b in zip(self._can_counts(), can_before, strict=True))
 
@@ -789,6 +802,7 @@ class HilSimulator:
             a > b for a, b in zip(self._can_counts(), can_before, strict=True)
         ):
             self._can_engaged = True
+        self._answered = (covered, r.setpoints, self._can_counts())
 
     def _pace(self) -> None:
         """Hold PX4's clock to ``pace_real_time_factor`` × wall time while the companion is heard
@@ -813,8 +827,13 @@ class HilSimulator:
         self._pace()
         self._wait_for_attitude()
         r = self.relay
-        before = (r.attitudes, r.setpoints) if r is not None else (0, 0)
-        can_before = self._can_counts()
+        if r is not None and self._answered is None:
+            self._answered = (r.attitudes, r.setpoints, self._can_counts())
+        # what the companion had answered when it was last waited for: an ATTITUDE the relay
+        # forwarded since, also one it forwarded while holding for it or pacing at the start of
+        # this step (after the last wait), is answered before the physics steps
+        att_mark, sp_mark, can_before = self._answered if self._answered is not None else (0, 0, ())
+        before = (att_mark, sp_mark)
         self._send(self.sensor_messages())
         self._wait_for_actuators()
         self._wait_for_companion(*before, can_before)

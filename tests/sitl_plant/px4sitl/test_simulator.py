@@ -559,3 +559,30 @@ def test_outputs_are_awaited_only_on_steps_px4s_rate_loop_runs() -> None:
     every_step._take_outputs(mav.hil_actuator_controls_encode(8000, [0.0] * 16, 128, 1))
     every_step._step = 2  # 12 ms
     assert every_step.outputs_due()
+
+
+def test_an_attitude_forwarded_after_the_last_wait_is_answered_before_the_physics_steps() -> None:
+    """PX4's mavlink thread can send a step's ATTITUDE after the simulator has looked for it;
+    the relay then forwards it while it holds or paces at the start of the next step. It is
+    still waited for: the marks are those of the last wait, not of the step's start (without
+    this the companion fell out of lockstep and its wheel commands reached the drives up to
+    280 ms of PX4 time late, seen on v1.14.3 in the demo test)."""
+    sim = HilSimulator(HilConfig())
+    relay = _FakeRelay()
+    sim.relay = relay  # type: ignore[assignment]
+    sim.wall_clock = relay.clock
+    relay.forwarded[1], relay.setpoints, relay.attitudes = 1, 11, 5
+    sim._companion_engaged = True
+    start = relay.now
+    sim._wait_for_companion(5, 11, ())  # nothing new out since ATTITUDE 5 was answered
+    assert sim._answered == (5, 11, ()) and relay.now == start
+    relay.attitudes = 6  # forwarded at the start of the next step, before it looks
+    att, sp, can = sim._answered
+    sim._wait_for_companion(att, sp, can)  # its answer is waited for (here: never comes)
+    assert relay.now - start == pytest.approx(sim.config.companion_timeout_s, abs=0.006)
+    assert sim.counters.companion_timeouts == 1 and sim._answered == (6, 11, ())
+    sim._companion_engaged = True
+    relay.attitudes, relay.setpoints = 7, 12  # the next is answered by the time it looks
+    start = relay.now
+    sim._wait_for_companion(*sim._answered[:2], sim._answered[2])
+    assert relay.now == start and sim._answered == (7, 12, ())
