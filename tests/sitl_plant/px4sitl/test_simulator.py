@@ -299,6 +299,15 @@ class _FakeRelay:
             self.last_attitude_ms, self.arrival = ms, None
 
 
+def _with_fake_relay(config: HilConfig) -> tuple[HilSimulator, _FakeRelay]:
+    """A simulator on a fake relay whose wall clock is the relay's (advanced by its waits)."""
+    sim = HilSimulator(config)
+    relay = _FakeRelay()
+    sim.relay = relay  # type: ignore[assignment]
+    sim.wall_clock = relay.clock
+    return sim, relay
+
+
 def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
     """PX4's mavlink thread is outside its lockstep: late on PX4's clock it skips frames. The
     simulator holds the next sensor step while a frame of the companion's stream is overdue
@@ -362,10 +371,7 @@ def test_an_overdue_attitude_holds_px4s_clock_until_it_comes() -> None:
 def test_pacing_holds_px4_to_wall_time_only_while_the_companion_sends_no_setpoints() -> None:
     """Unpaced, lockstep PX4 outruns a companion that is still measuring its streams; paced, PX4
     time advances no faster than the wall clock; once setpoints flow the companion paces it."""
-    sim = HilSimulator(HilConfig())
-    relay = _FakeRelay()
-    sim.relay = relay  # type: ignore[assignment]
-    sim.wall_clock = relay.clock
+    sim, relay = _with_fake_relay(HilConfig())
     sim._pace()
     assert sim.paced_steps == 0 and relay.waits == 0  # companion not heard yet: PX4 boots at full speed
     relay.forwarded[1] = 1
@@ -386,10 +392,7 @@ def test_a_companion_that_commanded_a_disarm_is_not_waited_for_and_px4_runs_in_r
     """The companion's safe stop sends no setpoint until PX4's HEARTBEAT confirms the disarm: a
     wait for its answer would hold PX4's clock (companion_timeout_s), and PX4 would acknowledge
     the disarm only after the companion had given up on it. Its next setpoint ends that."""
-    sim = HilSimulator(HilConfig())
-    relay = _FakeRelay()
-    sim.relay = relay  # type: ignore[assignment]
-    sim.wall_clock = relay.clock
+    sim, relay = _with_fake_relay(HilConfig())
     relay.forwarded[1], relay.setpoints, relay.attitudes = 1, 100, 1
     sim._companion_engaged = True
     start = relay.now
@@ -567,10 +570,7 @@ def test_an_attitude_forwarded_after_the_last_wait_is_answered_before_the_physic
     still waited for: the marks are those of the last wait, not of the step's start (without
     this the companion fell out of lockstep and its wheel commands reached the drives up to
     280 ms of PX4 time late, seen on v1.14.3 in the demo test)."""
-    sim = HilSimulator(HilConfig())
-    relay = _FakeRelay()
-    sim.relay = relay  # type: ignore[assignment]
-    sim.wall_clock = relay.clock
+    sim, relay = _with_fake_relay(HilConfig())
     relay.forwarded[1], relay.setpoints, relay.attitudes = 1, 11, 5
     sim._companion_engaged = True
     start = relay.now
