@@ -227,10 +227,15 @@ COMPANION_COUNTERS = (
 )
 
 
-def attitude_gaps_ms(flight_csv: Path, t_from: float, t_to: float) -> dict[int, int]:
+#: the flight log's columns the PX4 demo's summary reads (``read_csv`` of flight.csv, once)
+FLIGHT_LOG_COLUMNS = ("autopilot_time_s", "roll", "pitch", "yaw", "r")
+
+
+def attitude_gaps_ms(flight: np.ndarray, t_from: float, t_to: float) -> dict[int, int]:
     """Gaps between the ATTITUDEs the companion's cycles ran on over PX4 time [t_from, t_to)
-    (its flight log's time_boot_ms), ms rounded → count: the control period the mission got."""
-    t = read_csv(flight_csv, ("autopilot_time_s",))["autopilot_time_s"]
+    (``flight``: its flight log, ``read_csv`` with at least ``autopilot_time_s``, the ATTITUDE's
+    time_boot_ms in s), ms rounded → count: the control period the mission got."""
+    t = flight["autopilot_time_s"]
     t = t[(t >= t_from - 1e-9) & (t < t_to - 1e-9)]
     gaps, counts = np.unique(np.round(np.diff(t) * 1000.0).astype(int), return_counts=True)
     return dict(zip(gaps.tolist(), counts.tolist(), strict=True))
@@ -269,14 +274,13 @@ def after_mission(truth: np.ndarray, t_end: float) -> dict[str, Any]:
     }
 
 
-def estimate_error(flight_csv: Path, truth: np.ndarray, t_from: float, t_to: float) -> dict[str, float]:
-    """How far PX4's attitude estimate (the companion's flight log) was from the plant's truth
-    (``truth`` as in ``shift_truth``) over PX4 time [t_from, t_to): largest |roll|, |pitch| and
-    |yaw| difference (rad; yaw wrapped to ±π: an estimator's heading reset shows as a step) and
-    |r| difference (rad/s: PX4's filtered rate against the true one at the same stamp), the truth
-    interpolated to each sample's PX4 time."""
-    fl = read_csv(flight_csv, ("autopilot_time_s", "roll", "pitch", "yaw", "r"))
-    fl = fl[(fl["autopilot_time_s"] >= t_from - 1e-9) & (fl["autopilot_time_s"] < t_to - 1e-9)]
+def estimate_error(flight: np.ndarray, truth: np.ndarray, t_from: float, t_to: float) -> dict[str, float]:
+    """How far PX4's attitude estimate (``flight``: the companion's flight log, ``read_csv`` with
+    ``FLIGHT_LOG_COLUMNS``) was from the plant's truth (``truth`` as in ``shift_truth``) over PX4
+    time [t_from, t_to): largest |roll|, |pitch| and |yaw| difference (rad; yaw wrapped to ±π: an
+    estimator's heading reset shows as a step) and |r| difference (rad/s: PX4's filtered rate
+    against the true one at the same stamp), the truth interpolated to each sample's PX4 time."""
+    fl = flight[(flight["autopilot_time_s"] >= t_from - 1e-9) & (flight["autopilot_time_s"] < t_to - 1e-9)]
     if fl.size == 0:
         return {}
     t, t_truth = fl["autopilot_time_s"], truth["px4_time_s"]
@@ -436,7 +440,8 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     shift_truth(truth, t0, out / "truth.csv", args.duration, spinup)
     summary = truth_summary(out / "truth.csv", "circle", mission_start_s=0.0, spinup_start_s=-spinup)
     summary["after_mission"] = after_mission(truth, t0 + args.duration)
-    summary.update(estimate_error(out / "flight.csv", truth, t0 - spinup, t0 + args.duration))
+    flight = read_csv(out / "flight.csv", FLIGHT_LOG_COLUMNS)
+    summary.update(estimate_error(flight, truth, t0 - spinup, t0 + args.duration))
     simsum = json.loads((out / "sim_summary.json").read_text())
     cycles = max(comp.get("mission_cycles", 0), 1)
     summary.update(
@@ -461,7 +466,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         # the lockstep's timeouts on the mission clock (s): where it was lost, if it was
         simulator_events=[(round(t - t0, 3), what) for t, what in simsum.get("events", [])],
         relay=simsum.get("relay"),
-        attitude_gaps_in_mission_ms=attitude_gaps_ms(out / "flight.csv", t0, t0 + args.duration),
+        attitude_gaps_in_mission_ms=attitude_gaps_ms(flight, t0, t0 + args.duration),
         **result,
     )
     return summary

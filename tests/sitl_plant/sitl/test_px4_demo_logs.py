@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 from numpy.lib.recfunctions import unstructured_to_structured
 
-from sitl_plant.sitl.px4_demo import attitude_gaps_ms, estimate_error, mission_t0
+from sitl_plant.sitl.demo import read_csv
+from sitl_plant.sitl.px4_demo import FLIGHT_LOG_COLUMNS, attitude_gaps_ms, estimate_error, mission_t0
 
 
 def _flight_log(path: Path, stamps_s: list[float], mission_from: int) -> Path:
@@ -35,7 +36,8 @@ def test_attitude_gaps_count_the_control_periods_of_the_window_only(tmp_path: Pa
     log = _flight_log(tmp_path / "flight.csv", before + mission + after, len(before))
     t0 = mission_t0(log)
     assert t0 is not None and abs(t0 - mission[0]) < 1e-9
-    assert attitude_gaps_ms(log, t0, mission[-1] + 1e-6) == {2: 1, 4: 25, 6: 1, 8: 1}
+    flight = read_csv(log, ("autopilot_time_s",))
+    assert attitude_gaps_ms(flight, t0, mission[-1] + 1e-6) == {2: 1, 4: 25, 6: 1, 8: 1}
 
 
 def test_estimate_error_wraps_the_heading_and_shows_a_reset_as_a_step(tmp_path: Path) -> None:
@@ -57,9 +59,10 @@ def test_estimate_error_wraps_the_heading_and_shows_a_reset_as_a_step(tmp_path: 
             for a, y, r in zip(t.tolist(), yaw_est.tolist(), r_est.tolist(), strict=True)
         )
     )
-    before_step = estimate_error(log, truth, 0.0, 0.79)
+    flight = read_csv(log, FLIGHT_LOG_COLUMNS)
+    before_step = estimate_error(flight, truth, 0.0, 0.79)
     assert before_step["max_yaw_estimate_error_rad"] == pytest.approx(0.003, abs=1e-9)
     assert before_step["max_roll_estimate_error_rad"] == pytest.approx(0.0, abs=1e-12)
     assert before_step["max_yaw_rate_estimate_error_rad_s"] == pytest.approx(0.05, abs=1e-9)
-    whole = estimate_error(log, truth, 0.0, 1.0)
+    whole = estimate_error(flight, truth, 0.0, 1.0)
     assert whole["max_yaw_estimate_error_rad"] == pytest.approx(0.103, abs=1e-9)
