@@ -459,6 +459,8 @@ class HilSimulator:
     def __init__(self, config: HilConfig, drives: Any = None, relay: CompanionRelay | None = None) -> None:
         self.config = config
         self.drives = drives
+        self._wheel_drives: tuple[Any, ...] = () if drives is None else (drives.left, drives.right)
+        """The (left, right) drives of ``drives``, read directly in every step."""
         self.relay = relay
         p = config.params
         self.plant = WaterSurfacePlant(p, initial_state(config.x0_m, config.y0_m, config.yaw0_rad, params=p))
@@ -740,9 +742,8 @@ class HilSimulator:
         self._attitude_timeouts_in_a_row = 0
 
     def _can_counts(self) -> tuple[int, ...]:
-        if self.drives is None:
-            return ()
-        return tuple(self.drives.input_vel_count(side) for side in ("left", "right"))
+        """Set_Input_Vel commands each drive (left, right) has taken so far."""
+        return tuple(d.input_vel_count for d in self._wheel_drives)
 
     def _wait_for_companion(
         self, attitudes_before: int, setpoints_before: int, can_before: tuple[int, ...]
@@ -790,7 +791,8 @@ class HilSimulator:
                 self._can_engaged = self._can_engaged and can_ok()
                 break
             if self.drives is not None and mav_ok():
-                self.drives.step(self.time_usec * 1e-6, wait_s=min(left, 0.005))
+                # frames only: the drives run their control loop once per step, after the wait
+                self.drives.receive(self.time_usec * 1e-6, wait_s=min(left, 0.005))
             else:
                 r.wait_readable(min(left, 0.005))
             r.pump()
@@ -851,10 +853,11 @@ class HilSimulator:
         if self.drives is not None:
             g = self.config.gear_ratio
             s = self.plant.state
-            self.drives.set_measured_velocity("left", s[16] * g / TWO_PI)
-            self.drives.set_measured_velocity("right", s[17] * g / TWO_PI)
+            left, right = self._wheel_drives
+            left.set_measured_velocity(s[16] * g / TWO_PI)
+            right.set_measured_velocity(s[17] * g / TWO_PI)
             self.drives.step(t)
-            wheels = [self.drives.velocity_setpoint_rev_s(side) * TWO_PI / g for side in ("left", "right")]
+            wheels = [left.commanded_velocity_rev_s * TWO_PI / g, right.commanded_velocity_rev_s * TWO_PI / g]
         self.plant.set_commands(rotors, wheels)
         if self.px4_armed:
             self.counters.px4_armed_steps += 1
@@ -957,8 +960,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="outputs 1-4 are on Offboard Actuator Set functions (-1..1, the actuator-set profile)",
     )
     ap.add_argument("--relay-to", type=int, metavar="PORT", help="relay PX4's onboard link to this UDP port")
-    ap.add_argument(
+    can = ap.add_mutually_exclusive_group()
+    can.add_argument(
         "--can-server", metavar="HOST:PORT", help="emulated ODrives on a python-can-remote server"
+    )
+    can.add_argument(
+        "--can-hub",
+        metavar="NAME",
+        help="emulated ODrives on a Unix-socket CAN hub (unixcan; '@NAME' abstract, else a socket "
+        "path); peers join with --can unixcan:NAME",
     )
     ap.add_argument(
         "--disturbance",
@@ -990,15 +1000,19 @@ def main(argv: list[str] | None = None) -> int:
         if a.relay_to:
             relay = CompanionRelay(a.instance, a.relay_to)
             ready["relay_companion_port"] = a.relay_to
-        if a.can_server:
-            from can_paddles.bus import RemoteCanServer, open_bus, parse_host_port
+        if a.can_server or a.can_hub:
+            from can_paddles.bus import BusConfig, RemoteCanServer, open_bus, parse_host_port
             from sitl_plant.odrive.emulated import EmulatedDrivePair
 
-            host, port = parse_host_port(a.can_server)
-            server = RemoteCanServer(host, port, channel=f"cdr-px4-sim-{time.monotonic_ns()}").start()
-            bus = open_bus(server.local_config())
+            if a.can_hub:
+                bus = open_bus(BusConfig("unixcan", a.can_hub, kwargs={"listen": True}))
+                ready["can_bus"] = f"unixcan:{a.can_hub}"
+            else:
+                host, port = parse_host_port(a.can_server)
+                server = RemoteCanServer(host, port, channel=f"cdr-px4-sim-{time.monotonic_ns()}").start()
+                bus = open_bus(server.local_config())
+                ready["can_url"] = server.url
             drives = EmulatedDrivePair(bus, (0, 1))
-            ready["can_url"] = server.url
         sim = HilSimulator(cfg, drives, relay)
         sim.listen()
         if a.truth_log:
@@ -1037,6 +1051,8 @@ def main(argv: list[str] | None = None) -> int:
         summary: dict[str, Any] = {
             "px4_time_s": sim.time_usec * 1e-6,
             "wall_time_s": wall,
+            # CPU s of this process (all its threads) from start-up: what a flight costs here
+            "cpu_s": time.process_time(),
             "counters": sim.counters.__dict__,
             "px4_lockstep": sim.px4_lockstep_flag,
             "events": sim.events,

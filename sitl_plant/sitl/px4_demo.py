@@ -2,9 +2,10 @@
 
 Processes: PX4's own SITL build (``PX4_SITL_DIR``, instance 5 by default; model ``none_iris``,
 ``iris`` on 1.13), the water plant as its external simulator (``sitl_plant.px4sitl.simulator``:
-HIL sensors out, PX4's motor outputs in, lockstep on HIL_SENSOR time, the emulated ODrives on a
-python-can-remote bus, and a relay on PX4's onboard link so that the plant also waits for the
-companion's answer to each ATTITUDE), and ``cdr-companion``.
+HIL sensors out, PX4's motor outputs in, lockstep on HIL_SENSOR time, the emulated ODrives on
+the simulator's Unix-socket CAN hub (``--can remote``: a python-can-remote server), and a relay
+on PX4's onboard link so that the plant also waits for the companion's answer to each
+ATTITUDE), and ``cdr-companion``.
 
 Sequence (the demo on PX4's GCS link, UDP 18570 + i, sets PX4 up; the companion flies):
 
@@ -29,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -312,8 +314,11 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         str(instance),
         "--relay-to",
         str(companion_port),
-        "--can-server",
-        "127.0.0.1:0",
+        *(
+            ["--can-hub", f"@cdr-px4-demo-{os.getpid()}-{time.monotonic_ns()}"]
+            if getattr(args, "can", "hub") != "remote"
+            else ["--can-server", "127.0.0.1:0"]
+        ),
         "--start=" + ",".join(repr(v) for v in start),
         "--seed",
         str(args.seed),
@@ -380,7 +385,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
             "--mavlink",
             f"udpin://127.0.0.1:{companion_port}",
             "--can",
-            f"remote:{ready['can_url']}",
+            ready["can_bus"] if "can_bus" in ready else f"remote:{ready['can_url']}",
             "--mission",
             "circle",
             "--duration",
@@ -447,6 +452,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     summary.update(
         deadline_miss_ratio=comp.get("deadline_misses", 0) / cycles,
         real_time_factor=simsum["px4_time_s"] / simsum["wall_time_s"] if simsum.get("wall_time_s") else None,
+        simulator_cpu_s=simsum.get("cpu_s"),
         mavlink_frames_dropped=int(
             sum(
                 comp.get("mavlink", {}).get(k, 0)
@@ -511,6 +517,12 @@ def main(argv: list[str] | None = None) -> int:
         default=[],
         metavar="SECTION.KEY=VALUE",
         help="a setting passed to cdr-companion --set (experiments; repeatable)",
+    )
+    ap.add_argument(
+        "--can",
+        choices=["hub", "remote"],
+        default="hub",
+        help="cross-process CAN: the simulator's Unix-socket hub (default) or python-can-remote",
     )
     ap.add_argument("--out", default="out/sitl-demo-px4")
     ap.add_argument("--summary-json", type=Path)

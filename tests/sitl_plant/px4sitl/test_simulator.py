@@ -586,3 +586,66 @@ def test_an_attitude_forwarded_after_the_last_wait_is_answered_before_the_physic
     start = relay.now
     sim._wait_for_companion(*sim._answered[:2], sim._answered[2])
     assert relay.now == start and sim._answered == (7, 12, ())
+
+
+class _SpyDrive:
+    """One drive as the simulator reads it: its Set_Input_Vel count and commanded speed."""
+
+    def __init__(self) -> None:
+        self.input_vel_count = 0
+        self.commanded_velocity_rev_s = 0.0
+        self.measured_rev_s: float | None = None
+
+    def set_measured_velocity(self, vel_rev_s: float) -> None:
+        self.measured_rev_s = vel_rev_s
+
+
+class _SpyDrivePair:
+    """The drives' interface the simulator uses; the wheel commands arrive on the ``frames_at``
+    call of ``receive`` (the companion answering while the simulator waits)."""
+
+    def __init__(self, frames_at: int, relay: _FakeRelay) -> None:
+        self.left, self.right = _SpyDrive(), _SpyDrive()
+        self.frames_at = frames_at
+        self.relay = relay
+        self.received: list[float] = []
+        self.stepped: list[float] = []
+
+    def receive(self, t_s: float, wait_s: float = 0.0) -> None:
+        self.relay.now += wait_s  # a wait on the bus takes the wall time it may
+        self.received.append(t_s)
+        if len(self.received) == self.frames_at:
+            for d, rev_s in ((self.left, 1.5), (self.right, -0.5)):
+                d.input_vel_count += 1
+                d.commanded_velocity_rev_s = rev_s
+
+    def step(self, t_s: float, wait_s: float = 0.0) -> None:
+        self.relay.now += wait_s
+        self.stepped.append(t_s)
+
+
+def test_wheel_commands_that_come_during_the_wait_are_taken_and_the_drives_advance_once_per_step() -> None:
+    """While the simulator waits for the companion's wheel commands it only takes the frames
+    (``EmulatedDrivePair.receive``, at the step's instant); the drives run their control loop
+    once per step, after the wait (as the cdr-plant world does), and the physics steps on the
+    speeds the frames commanded."""
+    relay = _FakeRelay()
+    drives = _SpyDrivePair(3, relay)
+    sim = HilSimulator(HilConfig(), drives)
+    sim.relay = relay  # type: ignore[assignment]
+    sim.wall_clock = relay.clock
+    sim._send = lambda _msgs: None  # type: ignore[method-assign]  # no PX4 here: its side is
+    sim._wait_for_actuators = lambda: None  # type: ignore[method-assign]  # tested above
+    relay.forwarded[1], relay.setpoints, relay.attitudes = 1, 11, 5
+    sim._companion_engaged = sim._can_engaged = True
+    sim._answered = (5, 11, (0, 0))
+    relay.attitudes, relay.setpoints = 6, 12  # ATTITUDE 6 out, its setpoint in, no wheels yet
+    t = sim.time_usec * 1e-6
+    sim.plant.state[16], sim.plant.state[17] = 2.0, -1.0  # wheel speeds, rad/s
+    sim.step()
+    assert drives.received == [t, t, t] and drives.stepped == [t]
+    assert sim.counters.companion_timeouts == 0 and sim._answered == (6, 12, (1, 1))
+    g = sim.config.gear_ratio
+    assert drives.left.measured_rev_s == pytest.approx(2.0 * g / (2 * math.pi))
+    assert drives.right.measured_rev_s == pytest.approx(-1.0 * g / (2 * math.pi))
+    assert sim.plant.commands[4:] == pytest.approx([1.5 * 2 * math.pi / g, -0.5 * 2 * math.pi / g])
