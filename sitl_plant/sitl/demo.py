@@ -30,7 +30,16 @@ import numpy as np
 from numpy.lib.recfunctions import unstructured_to_structured
 
 from companion.control.position import circle_reference
-from sitl_plant.sitl.procs import console_command, free_udp_port, physics_time, read_tagged, terminate
+from sitl_plant.sitl.procs import (
+    CAN_TRANSPORTS,
+    can_host_args,
+    companion_can_bus,
+    console_command,
+    free_udp_port,
+    physics_time,
+    read_tagged,
+    terminate,
+)
 from vehicle.limits import PITCH_LIMITS_RAD, ROLL_LIMITS_RAD, YAW_RATE_LIMIT_RAD_S
 from vehicle.version import add_version_argument
 
@@ -324,15 +333,12 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     for old in (truth, flight, companion_json, plant_json, out / "plant.out"):
         old.unlink(missing_ok=True)
     stall_s = float(getattr(args, "stall_timeout", 60.0) or 60.0)
-    hub = getattr(args, "can", "hub") != "remote"
+    transport = getattr(args, "can", "hub")
+    hub = transport != "remote"
     companion_port, gcs_port = free_udp_port(), free_udp_port()
     plant_cmd = [
         *console_command("cdr-plant"),
-        *(
-            ["--can-hub", f"@cdr-demo-{os.getpid()}-{time.monotonic_ns()}"]
-            if hub
-            else ["--can-server", "127.0.0.1:0"]
-        ),
+        *can_host_args(transport, "cdr-demo"),
         "--mavlink-udp",
         f"0:{companion_port}",
         "--gcs-udp",
@@ -364,7 +370,7 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
     result: dict[str, Any] = {}
     try:
         ready = _wait_ready(plant, out, stall_s)
-        can = ready["can_bus"] if hub else f"remote:{ready['can_url']}"
+        can = companion_can_bus(ready)
         link = f"serial://{serial_path}:921600" if args.serial else f"udpin://127.0.0.1:{companion_port}"
         # Over the GCS link, as a ground station sets parameters: the companion's own link then
         # carries one source from its first frame (no sequence jump from a second process).
@@ -505,7 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--summary-json", type=Path, help="write the summary here")
     ap.add_argument(
         "--can",
-        choices=["hub", "remote"],
+        choices=CAN_TRANSPORTS,
         default="hub",
         help="cross-process CAN: the plant's Unix-socket hub (default) or python-can-remote",
     )

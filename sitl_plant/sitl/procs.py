@@ -23,6 +23,25 @@ def free_udp_port() -> int:
         return int(s.getsockname()[1])
 
 
+#: ``--can`` of the SITL demos: the cross-process CAN between the emulated drives and the companion
+CAN_TRANSPORTS = ("hub", "remote")
+
+
+def can_host_args(transport: str, prefix: str) -> list[str]:
+    """The options that make ``cdr-plant`` or the PX4 simulator host the drives' bus: a
+    Unix-socket hub under an abstract name no other run uses (``hub``) or a python-can-remote
+    server on an ephemeral loopback port (``remote``)."""
+    if transport == "remote":
+        return ["--can-server", "127.0.0.1:0"]
+    return ["--can-hub", f"@{prefix}-{os.getpid()}-{time.monotonic_ns()}"]
+
+
+def companion_can_bus(ready: dict[str, Any]) -> str:
+    """The companion's ``--can`` for the bus a host's READY line names (``can_bus``, or the
+    python-can-remote server's ``can_url``)."""
+    return str(ready["can_bus"]) if "can_bus" in ready else f"remote:{ready['can_url']}"
+
+
 def console_command(name: str) -> list[str]:
     """argv that runs console script ``name`` with this interpreter's environment.
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
@@ -50,7 +49,15 @@ from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build, gcs_lin
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
 from sitl_plant.sitl.demo import companion_stop_reason, judge, read_csv, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
-from sitl_plant.sitl.procs import console_command, free_udp_port, read_tagged, terminate
+from sitl_plant.sitl.procs import (
+    CAN_TRANSPORTS,
+    can_host_args,
+    companion_can_bus,
+    console_command,
+    free_udp_port,
+    read_tagged,
+    terminate,
+)
 from vehicle.model import RobotParams
 
 LOCKSTEP_REFUSAL = "not supported with lockstep enabled"
@@ -314,11 +321,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         str(instance),
         "--relay-to",
         str(companion_port),
-        *(
-            ["--can-hub", f"@cdr-px4-demo-{os.getpid()}-{time.monotonic_ns()}"]
-            if getattr(args, "can", "hub") != "remote"
-            else ["--can-server", "127.0.0.1:0"]
-        ),
+        *can_host_args(args.can, "cdr-px4-demo"),
         "--start=" + ",".join(repr(v) for v in start),
         "--seed",
         str(args.seed),
@@ -385,7 +388,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
             "--mavlink",
             f"udpin://127.0.0.1:{companion_port}",
             "--can",
-            ready["can_bus"] if "can_bus" in ready else f"remote:{ready['can_url']}",
+            companion_can_bus(ready),
             "--mission",
             "circle",
             "--duration",
@@ -520,7 +523,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--can",
-        choices=["hub", "remote"],
+        choices=CAN_TRANSPORTS,
         default="hub",
         help="cross-process CAN: the simulator's Unix-socket hub (default) or python-can-remote",
     )

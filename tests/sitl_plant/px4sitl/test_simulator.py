@@ -10,6 +10,7 @@ import socket
 import time
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
@@ -299,9 +300,10 @@ class _FakeRelay:
             self.last_attitude_ms, self.arrival = ms, None
 
 
-def _with_fake_relay(config: HilConfig) -> tuple[HilSimulator, _FakeRelay]:
-    """A simulator on a fake relay whose wall clock is the relay's (advanced by its waits)."""
-    sim = HilSimulator(config)
+def _with_fake_relay(config: HilConfig, drives: Any = None) -> tuple[HilSimulator, _FakeRelay]:
+    """A simulator (with ``drives``, if given) on a fake relay whose wall clock is the relay's
+    (advanced by its waits)."""
+    sim = HilSimulator(config, drives)
     relay = _FakeRelay()
     sim.relay = relay  # type: ignore[assignment]
     sim.wall_clock = relay.clock
@@ -604,10 +606,11 @@ class _SpyDrivePair:
     """The drives' interface the simulator uses; the wheel commands arrive on the ``frames_at``
     call of ``receive`` (the companion answering while the simulator waits)."""
 
-    def __init__(self, frames_at: int, relay: _FakeRelay) -> None:
+    def __init__(self, frames_at: int) -> None:
         self.left, self.right = _SpyDrive(), _SpyDrive()
         self.frames_at = frames_at
-        self.relay = relay
+        self.relay = _FakeRelay()
+        """The relay whose wall clock a wait on the bus advances (the simulator's)."""
         self.received: list[float] = []
         self.stepped: list[float] = []
 
@@ -629,11 +632,9 @@ def test_wheel_commands_that_come_during_the_wait_are_taken_and_the_drives_advan
     (``EmulatedDrivePair.receive``, at the step's instant); the drives run their control loop
     once per step, after the wait (as the cdr-plant world does), and the physics steps on the
     speeds the frames commanded."""
-    relay = _FakeRelay()
-    drives = _SpyDrivePair(3, relay)
-    sim = HilSimulator(HilConfig(), drives)
-    sim.relay = relay  # type: ignore[assignment]
-    sim.wall_clock = relay.clock
+    drives = _SpyDrivePair(frames_at=3)
+    sim, relay = _with_fake_relay(HilConfig(), drives)
+    drives.relay = relay  # its waits on the bus take the simulator's wall time
     sim._send = lambda _msgs: None  # type: ignore[method-assign]  # no PX4 here: its side is
     sim._wait_for_actuators = lambda: None  # type: ignore[method-assign]  # tested above
     relay.forwarded[1], relay.setpoints, relay.attitudes = 1, 11, 5
