@@ -67,13 +67,19 @@ def same_value(a: ParamValue, b: ParamValue, param_type: int) -> bool:
 
 
 class ParamClient:
-    """Read and set parameters of the autopilot on ``link`` (its target sysid/compid)."""
+    """Read and set parameters of the autopilot on ``link`` (its target sysid/compid).
+
+    A name the autopilot did not answer after ``attempts`` reads (``timeout_s`` each, wall
+    clock) is remembered as absent for this client's life, and read again as None without
+    asking: PX4's parameters are compiled in, none appears while it runs, and each read of one
+    it lacks costs ``attempts × timeout_s`` (1.5 s; PX4 SITL has no MAV_x_CONFIG, for one)."""
 
     def __init__(self, link: AutopilotLink, timeout_s: float = 0.5, attempts: int = 3) -> None:
         self.link = link
         self.timeout_s = timeout_s
         self.attempts = attempts
         self.cache: dict[str, Param] = {}
+        self.absent: set[str] = set()
 
     def _await_value(self, name: str) -> Param | None:
         """Service the link until a PARAM_VALUE for ``name`` arrives or the timeout passes."""
@@ -93,6 +99,8 @@ class ParamClient:
 
     def read(self, name: str) -> Param | None:
         """The parameter, or None when the autopilot does not answer (no such parameter)."""
+        if name in self.absent:
+            return None
         t = self.link.target
         for _ in range(self.attempts):
             self.link.connection.send(
@@ -101,6 +109,7 @@ class ParamClient:
             p = self._await_value(name)
             if p is not None:
                 return p
+        self.absent.add(name)
         return None
 
     def set(self, name: str, value: ParamValue) -> Param:

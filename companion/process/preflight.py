@@ -425,9 +425,12 @@ def read_version(link: AutopilotLink, timeout_s: float = 3.0) -> tuple[int, int,
 
 
 def _failures(
-    link: AutopilotLink, profile: SetpointProfile, settings: PreflightSettings
+    link: AutopilotLink,
+    profile: SetpointProfile,
+    settings: PreflightSettings,
+    client: ParamClient | None = None,
 ) -> tuple[tuple[int, int, int] | None, list[Failure], ParamClient]:
-    client = ParamClient(link)
+    client = client if client is not None else ParamClient(link)
     version = read_version(link)
     if version is None:
         return None, [Failure("AUTOPILOT_VERSION: no answer; is this a PX4 autopilot on the link?")], client
@@ -440,10 +443,15 @@ def _failures(
 
 
 def check(
-    link: AutopilotLink, profile: SetpointProfile, settings: PreflightSettings = PreflightSettings()
+    link: AutopilotLink,
+    profile: SetpointProfile,
+    settings: PreflightSettings = PreflightSettings(),
+    client: ParamClient | None = None,
 ) -> list[str]:
-    """One line per failed item of ``profile``'s pre-flight check (empty: fit to fly)."""
-    return [f.line for f in _failures(link, profile, settings)[1]]
+    """One line per failed item of ``profile``'s pre-flight check (empty: fit to fly). Every
+    value is read afresh; ``client`` (e.g. the one :func:`apply` used) only saves asking again
+    for the names the autopilot lacks."""
+    return [f.line for f in _failures(link, profile, settings, client)[1]]
 
 
 def prearm_check(link: AutopilotLink, profile: SetpointProfile) -> list[str]:
@@ -453,7 +461,10 @@ def prearm_check(link: AutopilotLink, profile: SetpointProfile) -> list[str]:
 
 
 def apply(
-    link: AutopilotLink, profile: SetpointProfile, settings: PreflightSettings = PreflightSettings()
+    link: AutopilotLink,
+    profile: SetpointProfile,
+    settings: PreflightSettings = PreflightSettings(),
+    client: ParamClient | None = None,
 ) -> list[str]:
     """Set what fixes each failed item (PARAM_SET, read back), only while disarmed.
 
@@ -463,7 +474,7 @@ def apply(
         return ["no HEARTBEAT from the autopilot: nothing set"]
     if link.state.armed:
         return ["the vehicle is armed: nothing set (apply only on a disarmed vehicle)"]
-    _, failures, client = _failures(link, profile, settings)
+    _, failures, client = _failures(link, profile, settings, client)
     out: list[str] = []
     for f in failures:
         if not f.fix:
@@ -506,10 +517,11 @@ def main(
         if not link.wait_heartbeat(10.0):
             print(f"cdr-companion preflight: no HEARTBEAT from system {a.autopilot_sysid} on {a.mavlink}")
             return 1
+        client = ParamClient(link)  # one for both: a name PX4 lacks is asked for once
         if a.apply:
-            for line in apply(link, profile, settings):
+            for line in apply(link, profile, settings, client):
                 print(line)
-        failures = check(link, profile, settings)
+        failures = check(link, profile, settings, client)
         for line in failures:
             print(f"FAIL {line}")
         print(f"preflight {profile.value}: {'ok' if not failures else f'{len(failures)} item(s) failed'}")
