@@ -75,6 +75,9 @@ class AutopilotLinkConfig:
     """Schedule the keep-alive on the autopilot's time (time_boot_ms of its samples, as in
     lockstep SITL where the plant is the clock) instead of the link's wall clock."""
     signing: SigningConfig | None = None  # MAVLink 2 signing (None = unsigned link)
+    rx_ids: frozenset[int] | None = None
+    """Receive only these message ids (``MavConnection``'s ``rx_ids``; None: all). A link that
+    only watches (an operator on PX4's GCS port) skips the streams it does not read."""
 
 
 @dataclass(frozen=True)
@@ -164,6 +167,7 @@ class AutopilotLink:
                 config.own_compid,
                 SourceFilter(config.autopilot_sysid, config.autopilot_compid),
                 signing=signing,
+                rx_ids=config.rx_ids,
             )
         self.connection = connection
         self._clock = clock

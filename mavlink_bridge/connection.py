@@ -122,6 +122,12 @@ class MavConnection:
     ``signing`` (optional): every frame sent is signed; received frames are checked
     and, when the config requires it, unsigned or wrongly signed ones are refused and
     counted (``unsigned``, ``bad_signature``) before any filter or handler sees them.
+
+    ``rx_ids`` (optional): only messages of these ids are received. In a datagram of whole
+    frames the others are skipped by their header, unread (``fastpath.HotDecoder``); malformed
+    data is still counted. An observer of a busy link (an operator watching PX4's GCS streams
+    for its HEARTBEAT, clock and replies) then pays for what it reads. The skipped frames'
+    sequence numbers are not read, so ``seq_dropped`` is not counted on such a connection.
     """
 
     def __init__(
@@ -131,11 +137,13 @@ class MavConnection:
         own_compid: int,
         source_filter: SourceFilter | None = None,
         signing: LinkSigning | None = None,
+        rx_ids: frozenset[int] | None = None,
     ) -> None:
         self.transport = transport
         self.counters = MavLinkCounters()
         self.source_filter = source_filter
         self.signing = signing
+        self.rx_ids = None if rx_ids is None else frozenset(rx_ids) | {mavlink.MAVLINK_MSG_ID_BAD_DATA}
         self.mav = mavlink.MAVLink(
             _TransportFile(transport, self.counters), srcSystem=own_sysid, srcComponent=own_compid
         )
@@ -236,9 +244,11 @@ class MavConnection:
     def _parse_chunk(self, chunk: bytes, out: list[MavMessage]) -> None:
         try:
             if self.signing is None and self.transport.is_datagram and self._parser.buf_len() == 0:
-                msgs = self.hot.decode(chunk)
+                msgs = self.hot.decode(chunk, self.rx_ids)
             else:
                 msgs = self._parser.parse_buffer(chunk) or []
+                if self.rx_ids is not None:
+                    msgs = [m for m in msgs if m.get_msgId() in self.rx_ids]
         except Exception:
             self.counters.decode_error += 1
             if self.signing is not None:
@@ -259,11 +269,12 @@ class MavConnection:
             self.counters.unknown_message += 1
             return
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        key = (sysid, compid)
-        seq = msg.get_seq()
-        if key in self._last_seq:
-            self.counters.seq_dropped += sequence_gap(self._last_seq[key], seq)
-        self._last_seq[key] = seq
+        if self.rx_ids is None:
+            key = (sysid, compid)
+            seq = msg.get_seq()
+            if key in self._last_seq:
+                self.counters.seq_dropped += sequence_gap(self._last_seq[key], seq)
+            self._last_seq[key] = seq
         if self.source_filter is not None and not self.source_filter.accepts(sysid, compid):
             self.counters.foreign_source += 1
             return

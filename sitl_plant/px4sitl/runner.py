@@ -27,6 +27,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from pymavlink.dialects.v20 import common as mavlink
+
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 
 #: Environment variable naming a build or a folder of version builds.
@@ -298,13 +300,31 @@ GCS_SYSID = 255
 GCS_COMPID = 190
 
 
-def gcs_link(px4: Px4Sitl) -> AutopilotLink:
-    """An operator's MAVLink link to PX4's GCS port (PX4 answers the address it hears from)."""
+#: What an operator that sets PX4 up and watches a flight reads on the GCS link: the state
+#: (HEARTBEAT), PX4's clock and local position (ATTITUDE, LOCAL_POSITION_NED), its messages,
+#: and the replies to its commands, parameter reads and version request.
+OPERATOR_RX_IDS = frozenset(
+    {
+        mavlink.MAVLINK_MSG_ID_HEARTBEAT,
+        mavlink.MAVLINK_MSG_ID_ATTITUDE,
+        mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        mavlink.MAVLINK_MSG_ID_STATUSTEXT,
+        mavlink.MAVLINK_MSG_ID_COMMAND_ACK,
+        mavlink.MAVLINK_MSG_ID_PARAM_VALUE,
+        mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+    }
+)
+
+
+def gcs_link(px4: Px4Sitl, rx_ids: frozenset[int] | None = None) -> AutopilotLink:
+    """An operator's MAVLink link to PX4's GCS port (PX4 answers the address it hears from).
+    ``rx_ids`` (e.g. :data:`OPERATOR_RX_IDS`): read only those messages of PX4's GCS streams."""
     return AutopilotLink(
         AutopilotLinkConfig(
             link=f"udpout://127.0.0.1:{px4.ports.gcs_px4}",
             own_sysid=GCS_SYSID,
             own_compid=GCS_COMPID,
             autopilot_sysid=px4.ports.mav_sys_id,
+            rx_ids=rx_ids,
         )
     )

@@ -45,7 +45,7 @@ from mavlink_bridge.autopilot import AutopilotLink
 from mavlink_bridge.params import ParamClient, ParamError
 from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
-from sitl_plant.px4sitl.runner import Px4Sitl, Px4SitlError, find_build, gcs_link
+from sitl_plant.px4sitl.runner import OPERATOR_RX_IDS, Px4Sitl, Px4SitlError, find_build, gcs_link
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
 from sitl_plant.sitl.demo import companion_stop_reason, judge, read_csv, truth_summary
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
@@ -150,6 +150,24 @@ class Px4Clock:
         return time.monotonic() - self._wall_at_last
 
 
+#: How often (wall s) the demo's watchers read PX4's GCS link: what came meanwhile waits in
+#: the socket (about 0.1 s of PX4's GCS streams is a few dozen datagrams, far below the
+#: receive buffer), where waking for every datagram cost a wake-up each (hundreds a second).
+WATCH_POLL_S = 0.1
+
+
+def _watch(link: AutopilotLink, seconds: float) -> list[Any]:
+    """Read the link every :data:`WATCH_POLL_S` for ``seconds`` of wall time; what it read."""
+    got: list[Any] = []
+    deadline = time.monotonic() + seconds
+    while True:
+        got += link.service()
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return got
+        time.sleep(min(WATCH_POLL_S, left))
+
+
 def watch_arming(
     link: AutopilotLink, companion: subprocess.Popen[bytes], timeout_s: float, stall_s: float = STALL_S
 ) -> dict[str, Any]:
@@ -160,13 +178,12 @@ def watch_arming(
     seen: list[str] = []
     clock = Px4Clock(link)
     while clock.elapsed() < timeout_s and clock.stalled_s() < stall_s and companion.poll() is None:
-        for msg in link.service():
+        for msg in _watch(link, WATCH_POLL_S):
             if msg.get_type() == "STATUSTEXT" and msg.text not in seen:
                 seen.append(msg.text)
         st = link.state
         if st is not None and st.armed and st.mode == OFFBOARD:
             break
-        link.connection.wait_readable(0.05)
     st = link.state
     return {
         "offboard": bool(st and st.mode == OFFBOARD),
@@ -196,7 +213,7 @@ def watch_flight(
         if clock.stalled_s() > stall_s:
             companion.terminate()
             return f"PX4's time stood still for {stall_s:.0f} s"
-        link.wait_until(lambda: False, 1.0)
+        _watch(link, 1.0)
         text = companion_log.read_text(errors="replace") if companion_log.exists() else ""
         tail = text.split("-> mission", 1)[1] if "-> mission" in text else ""
         for needle in ("mission -> link-lost", "mission -> streaming"):
@@ -357,7 +374,7 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         if ready is None:
             raise RuntimeError(f"the simulator did not start; see {out / 'sim.log'}")
         px4.start()
-        gcs = gcs_link(px4)
+        gcs = gcs_link(px4, OPERATOR_RX_IDS)  # PX4's other GCS streams are skipped unread
         if not gcs.wait_heartbeat(60.0):
             raise RuntimeError(f"no HEARTBEAT from PX4 on UDP {px4.ports.gcs_px4}; see {px4.log_path}")
         client = ParamClient(gcs)
@@ -378,9 +395,10 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         result["sensor_hz"] = args.sensor_hz
         result["ekf_origin"] = set_ekf_origin(gcs, GeoOrigin(), start)
         settings = preflight.PreflightSettings()
-        result["preflight_before"] = preflight.check(gcs, profile, settings)
-        result["preflight_apply"] = preflight.apply(gcs, profile, settings)
-        result["preflight_after"] = preflight.check(gcs, profile, settings)
+        # one client: a name this PX4 lacks (MAV_1_CONFIG on SITL) is asked for once, not thrice
+        result["preflight_before"] = preflight.check(gcs, profile, settings, client)
+        result["preflight_apply"] = preflight.apply(gcs, profile, settings, client)
+        result["preflight_after"] = preflight.check(gcs, profile, settings, client)
         if result["preflight_after"] and not legacy:
             raise RuntimeError("pre-flight check still fails: " + "; ".join(result["preflight_after"]))
         companion_cmd = [

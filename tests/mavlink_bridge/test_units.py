@@ -171,6 +171,42 @@ def test_connection_counts_bad_input_by_reason_and_filters_source():
     tx.close()
 
 
+def test_a_connection_with_rx_ids_receives_only_those_and_still_counts_bad_input():
+    """``rx_ids``: an operator watching PX4's GCS streams reads its HEARTBEAT and replies; the
+    other frames of a datagram are skipped by their header, a corrupt one is still counted, and
+    the same frames are delivered, in order, as by a connection without the filter."""
+    rx, tx, addr = _udp_pair()
+    ids = frozenset({M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_STATUSTEXT})
+    conn = MavConnection(rx, 255, 190, SourceFilter(1, 1), rx_ids=ids)
+    ap = M.MAVLink(None, 1, 1)
+    imu = ap.highres_imu_encode(1, *[0.1] * 13, 0xFFFF).pack(ap)
+    hb = ap.heartbeat_encode(2, 12, 0, 0, 3).pack(ap)
+    att = ap.attitude_encode(3, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6).pack(ap)
+    text = ap.statustext_encode(6, b"Arming denied").pack(ap)
+    corrupt = bytearray(ap.heartbeat_encode(2, 12, 0, 0, 3).pack(ap))
+    corrupt[-1] ^= 0xFF
+    datagrams = [imu + hb + att, att, text + imu, bytes(corrupt)]
+    for d in datagrams:
+        tx.sendto(d, addr)
+    msgs = []
+    for _ in range(50):
+        conn.wait_readable(0.05)
+        msgs += conn.poll()
+        if conn.counters.bad_crc:
+            break
+    assert [m.get_type() for m in msgs] == ["HEARTBEAT", "STATUSTEXT"]
+    assert msgs[1].text == "Arming denied"
+    assert conn.counters.bad_crc == 1 and conn.counters.messages_received == 2
+    assert conn.counters.seq_dropped == 0  # the skipped frames' sequence numbers are not read
+    # the same datagrams unfiltered: the filter only leaves out the other ids
+    plain = M.MAVLink(None)
+    plain.robust_parsing = True
+    every = [m for d in datagrams for m in plain.parse_buffer(d) or [] if m.get_msgId() in ids]
+    assert [(m.get_type(), m.get_seq()) for m in every] == [(m.get_type(), m.get_seq()) for m in msgs]
+    rx.close()
+    tx.close()
+
+
 @settings(max_examples=60, deadline=None)
 @given(st.binary(min_size=0, max_size=300))
 def test_parser_never_raises_on_random_bytes(data):
