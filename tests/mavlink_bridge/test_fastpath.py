@@ -182,7 +182,7 @@ def test_connection_counts_bad_frames_as_the_parser_alone_does() -> None:
     fast_tp, slow_tp = _Mem(), _Mem()
     fast = MavConnection(fast_tp, 1, 191)
     slow = MavConnection(slow_tp, 1, 191)
-    slow.hot.decode = lambda data: slow._parser.parse_buffer(data) or []  # type: ignore[method-assign]
+    slow.hot.decode = lambda data, ids=None: slow._parser.parse_buffer(data) or []  # type: ignore[method-assign]
     for d in datagrams:
         fast_tp.pending.append(d)
         slow_tp.pending.append(d)
