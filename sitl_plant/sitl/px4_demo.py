@@ -178,12 +178,13 @@ def watch_arming(
     seen: list[str] = []
     clock = Px4Clock(link)
     while clock.elapsed() < timeout_s and clock.stalled_s() < stall_s and companion.poll() is None:
-        for msg in _watch(link, WATCH_POLL_S):
+        for msg in link.service():
             if msg.get_type() == "STATUSTEXT" and msg.text not in seen:
                 seen.append(msg.text)
         st = link.state
         if st is not None and st.armed and st.mode == OFFBOARD:
             break
+        time.sleep(WATCH_POLL_S)
     st = link.state
     return {
         "offboard": bool(st and st.mode == OFFBOARD),

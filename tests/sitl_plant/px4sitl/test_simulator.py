@@ -609,13 +609,17 @@ class _SpyDrivePair:
     def __init__(self, frames_at: int) -> None:
         self.left, self.right = _SpyDrive(), _SpyDrive()
         self.frames_at = frames_at
-        self.relay = _FakeRelay()
-        """The relay whose wall clock a wait on the bus advances (the simulator's)."""
+        self.relay: _FakeRelay | None = None
+        """The simulator's relay, once wired: a wait on the bus advances its wall clock."""
         self.received: list[float] = []
         self.stepped: list[float] = []
 
-    def receive(self, t_s: float, wait_s: float = 0.0) -> None:
+    def _wait(self, wait_s: float) -> None:
+        assert self.relay is not None, "wire the simulator's relay first"
         self.relay.now += wait_s  # a wait on the bus takes the wall time it may
+
+    def receive(self, t_s: float, wait_s: float = 0.0) -> None:
+        self._wait(wait_s)
         self.received.append(t_s)
         if len(self.received) == self.frames_at:
             for d, rev_s in ((self.left, 1.5), (self.right, -0.5)):
@@ -623,7 +627,7 @@ class _SpyDrivePair:
                 d.commanded_velocity_rev_s = rev_s
 
     def step(self, t_s: float, wait_s: float = 0.0) -> None:
-        self.relay.now += wait_s
+        self._wait(wait_s)
         self.stepped.append(t_s)
 
 
