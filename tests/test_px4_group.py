@@ -65,7 +65,7 @@ def _tree(root: Path, conformance_fails: bool = False) -> None:
 def _session(root: Path, *args: str) -> list[str]:
     log = root / "log.txt"
     env = {**os.environ, "PX4_GROUP_LOG": str(log)}
-    subprocess.run(
+    done = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", *args, "tests"],
         cwd=root,
         env=env,
@@ -73,6 +73,7 @@ def _session(root: Path, *args: str) -> list[str]:
         text=True,
         timeout=120,
     )
+    assert log.exists(), done.stdout + done.stderr
     return log.read_text().splitlines()
 
 
