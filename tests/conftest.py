@@ -66,16 +66,20 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     modules are ``realtime`` too: PX4 SIH runs on the wall clock, and in lockstep PX4's mavlink
     thread still needs a core in time. The group's tests run one after another, from where its
     first test stands (see :func:`pytest_runtest_setup`)."""
+    group: list[pytest.Item] = []
+    rest: list[pytest.Item] = []
+    first = 0  # where the group's first test stands among the others
     for item in items:
         px4 = in_px4_group(item)
         item.add_marker(pytest.mark.xdist_group("px4-sitl" if px4 else item.nodeid.split("::", 1)[0]))
         if px4:
             item.add_marker(pytest.mark.realtime)
-    group = [item for item in items if in_px4_group(item)]
-    if group:
-        first = next(i for i, item in enumerate(items) if in_px4_group(item))
-        rest = [item for item in items if not in_px4_group(item)]
-        items[:] = rest[:first] + group + rest[first:]
+            if not group:
+                first = len(rest)
+            group.append(item)
+        else:
+            rest.append(item)
+    items[:] = rest[:first] + group + rest[first:]
 
 
 #: The PX4 group's modules whose background runs this session started (``start_px4_runs``).

@@ -21,6 +21,7 @@ import pytest
 from companion.control.position import PositionLoop
 from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
 from sitl_plant.sitl.demo import read_csv
+from sitl_plant.sitl.procs import terminate
 
 BUILDS = {b.version for b in list_builds()}
 DEMO_TIMEOUT_S = 900.0
@@ -124,13 +125,7 @@ def stop_px4_runs() -> None:
     """Stop the flights no test waited for (a session stopped early): SIGTERM, which the demo
     handles by stopping its PX4, simulator and companion; SIGKILL after DEMO_STOP_S."""
     for proc, _ in _STARTED.values():
-        if proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=DEMO_STOP_S)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        terminate(proc, DEMO_STOP_S)  # a run that has finished is left as it is
 
 
 @pytest.fixture(scope="module")
