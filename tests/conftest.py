@@ -55,56 +55,17 @@ def pytest_configure(config: pytest.Config) -> None:
 PX4_TEST_DIRS = ("tests/px4_conformance/", "tests/sitl_plant/px4sitl/")
 
 
-def in_px4_group(item: pytest.Item) -> bool:
-    """The test is in one of :data:`PX4_TEST_DIRS`."""
-    return item.nodeid.split("::", 1)[0].startswith(PX4_TEST_DIRS)
-
-
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group the tests for pytest-xdist's ``loadgroup``: a module's tests stay together (its
     module-scoped fixtures run once), and the PX4 SITL modules form one group. The PX4 SITL
     modules are ``realtime`` too: PX4 SIH runs on the wall clock, and in lockstep PX4's mavlink
-    thread still needs a core in time. The group's tests run one after another, from where its
-    first test stands (see :func:`pytest_runtest_setup`)."""
-    group: list[pytest.Item] = []
-    rest: list[pytest.Item] = []
-    first = 0  # where the group's first test stands among the others
+    thread still needs a core in time."""
     for item in items:
-        px4 = in_px4_group(item)
-        item.add_marker(pytest.mark.xdist_group("px4-sitl" if px4 else item.nodeid.split("::", 1)[0]))
+        path = item.nodeid.split("::", 1)[0]
+        px4 = path.startswith(PX4_TEST_DIRS)
+        item.add_marker(pytest.mark.xdist_group("px4-sitl" if px4 else path))
         if px4:
             item.add_marker(pytest.mark.realtime)
-            if not group:
-                first = len(rest)
-            group.append(item)
-        else:
-            rest.append(item)
-    items[:] = rest[:first] + group + rest[first:]
-
-
-#: The PX4 group's modules whose background runs this session started (``start_px4_runs``).
-_PX4_RUNS_STARTED: list[object] = []
-_px4_group_started = False
-
-
-def pytest_runtest_setup(item: pytest.Item) -> None:
-    """At the PX4 group's first test, start the background PX4 runs of every module of the group
-    that has them: each such module defines ``start_px4_runs(session)`` (it starts the runs
-    its selected tests judge, and is called again, with no effect, by the module's own fixture
-    that waits for them) and ``stop_px4_runs()``. The runs are made not to depend on the load
-    (lockstep, or measured on PX4's own clock), so they fly at once while the group's first
-    tests go: the real-PX4 demo's flights beside the side-by-side conformance runs, where
-    they flew one module after the other."""
-    global _px4_group_started
-    if _px4_group_started or not in_px4_group(item):
-        return
-    _px4_group_started = True
-    modules = dict.fromkeys(getattr(i, "module", None) for i in item.session.items if in_px4_group(i))
-    for module in modules:
-        start = getattr(module, "start_px4_runs", None)
-        if start is not None:
-            _PX4_RUNS_STARTED.append(module)
-            start(item.session)
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
@@ -118,10 +79,6 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
 
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
-    while _PX4_RUNS_STARTED:  # runs a stopped session did not wait for (-x, Ctrl-C)
-        stop = getattr(_PX4_RUNS_STARTED.pop(), "stop_px4_runs", None)
-        if stop is not None:
-            stop()
     while _BUSY:
         p = _BUSY.pop()
         p.kill()

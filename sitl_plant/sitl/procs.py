@@ -71,7 +71,7 @@ def read_tagged(path: Path, tag: str) -> dict[str, Any] | None:
     return None
 
 
-def terminate(p: subprocess.Popen[Any], timeout_s: float = 10.0) -> int:
+def terminate(p: subprocess.Popen[bytes], timeout_s: float = 10.0) -> int:
     """SIGTERM, wait up to ``timeout_s``, then SIGKILL; the exit code."""
     if p.poll() is None:
         p.send_signal(signal.SIGTERM)

@@ -3,8 +3,7 @@ stand-in demo is (error after 20 s ≤ 0.1 m; roll ±0.209 rad, pitch −0.262�
 |r| ≤ 0.3 rad/s, from the plant's truth on the companion's mission clock).
 
 Needs ``PX4_SITL_DIR`` (skipped with the reason otherwise). Each case runs the demo once (a
-60 s mission) and the tests read its summary; the cases run at the same time (``RUNS``), from
-the PX4 group's first test on (``start_px4_runs``), beside the side-by-side conformance runs.
+60 s mission) and the tests read its summary; the cases run at the same time (``RUNS``).
 """
 
 from __future__ import annotations
@@ -12,7 +11,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -21,11 +19,9 @@ import pytest
 from companion.control.position import PositionLoop
 from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
 from sitl_plant.sitl.demo import read_csv
-from sitl_plant.sitl.procs import terminate
 
 BUILDS = {b.version for b in list_builds()}
 DEMO_TIMEOUT_S = 900.0
-DEMO_STOP_S = 30.0
 
 
 def start_demo(version: str, profile: str, instance: int, out: Path) -> subprocess.Popen[str]:
@@ -94,48 +90,24 @@ RUNS = {
 CASES = [case for case in RUNS if case != "legacy_1_13"]
 
 
-#: the flights this session started: case -> (demo process, output folder)
-_STARTED: dict[str, tuple[subprocess.Popen[str], Path]] = {}
-
-
-def _wanted(session: pytest.Session) -> set[str]:
-    """The cases the session's selected tests of this module judge (each test is parametrized
-    by its ``case``)."""
-    here = Path(__file__).resolve()
-    return {
-        item.callspec.params["case"]
-        for item in session.items
-        if Path(str(item.path)).resolve() == here and hasattr(item, "callspec")
-    }
-
-
-def start_px4_runs(session: pytest.Session) -> None:
-    """Start the flights of every case the session's selected tests judge, all at once, each in
-    its own output folder; a case whose PX4 build is missing is left out (its tests skip).
-    Called when the PX4 group starts (tests/conftest.py), so they fly beside the side-by-side
-    conformance runs, and by :func:`demo_runs`; a case already started is not started again."""
-    for case in sorted(_wanted(session)):
-        version, profile, instance = RUNS[case]
-        if case not in _STARTED and version in BUILDS:
-            out = Path(tempfile.mkdtemp(prefix=f"cdr-px4-demo-{profile}-{version}-"))
-            _STARTED[case] = (start_demo(version, profile, instance, out), out)
-
-
-def stop_px4_runs() -> None:
-    """Stop the flights no test waited for (a session stopped early): SIGTERM, which the demo
-    handles by stopping its PX4, simulator and companion; SIGKILL after DEMO_STOP_S."""
-    for proc, _ in _STARTED.values():
-        terminate(proc, DEMO_STOP_S)  # a run that has finished is left as it is
-
-
 @pytest.fixture(scope="module")
-def demo_runs(request: pytest.FixtureRequest) -> dict[str, Run]:
+def demo_runs(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Run]:
     """The (exit code, summary, output, output folder) of every case the session's selected
-    tests of this module judge. All of them finish before any is judged: a run left going
-    would hold its PX4 instance's ports."""
-    start_px4_runs(request.session)
+    tests of this module judge (each test is parametrized by its ``case``), all at once.
+    All of them finish before any is judged: a run left going would hold its PX4 instance's
+    ports. A case whose PX4 build is missing is left out (its tests skip)."""
+    wanted = {
+        item.callspec.params["case"]
+        for item in request.session.items
+        if item.module is request.module and hasattr(item, "callspec")
+    }
+    started = {}
+    for case, (version, profile, instance) in RUNS.items():
+        if case in wanted and version in BUILDS:
+            out = tmp_path_factory.mktemp(f"demo-{profile}-{version}")
+            started[case] = (start_demo(version, profile, instance, out), out)
     done: dict[str, Run] = {}
-    for case, (proc, out) in _STARTED.items():
+    for case, (proc, out) in started.items():
         code, summary, text = finish_demo(proc, out)
         done[case] = (code, summary, text, out)
     return done
