@@ -54,18 +54,41 @@ def pytest_configure(config: pytest.Config) -> None:
 #: another: each assigns its PX4 instances (ports) knowing only its own.
 PX4_TEST_DIRS = ("tests/px4_conformance/", "tests/sitl_plant/px4sitl/")
 
+#: PX4 SITL modules that fly PX4 in lockstep only: PX4 runs on the simulator's clock, the
+#: companion on PX4's, and the judge reads the plant's truth on the mission's sim time. They
+#: run with the tests on simulated clocks, in their own group (PX4 instances 12, 13 and 15-17,
+#: which no other module uses), and first: their flights take the longest.
+PX4_LOCKSTEP_MODULES = ("tests/sitl_plant/px4sitl/test_px4_demo.py",)
+
+
+def xdist_group_of(nodeid: str) -> tuple[str, bool]:
+    """(pytest-xdist group, runs on the wall clock) of a test."""
+    path = nodeid.split("::", 1)[0]
+    if path in PX4_LOCKSTEP_MODULES:
+        return path, False
+    if path.startswith(PX4_TEST_DIRS):
+        return "px4-sitl", True
+    return path, False
+
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group the tests for pytest-xdist's ``loadgroup``: a module's tests stay together (its
-    module-scoped fixtures run once), and the PX4 SITL modules form one group. The PX4 SITL
-    modules are ``realtime`` too: PX4 SIH runs on the wall clock, and in lockstep PX4's mavlink
-    thread still needs a core in time."""
+    module-scoped fixtures run once), and the other PX4 SITL modules form one group, marked
+    ``realtime``: PX4 SIH runs on the wall clock, and the short lockstep checks among them
+    (the simulator's, the rate step's) share PX4 instances with it and weigh PX4's answers
+    in time. On a pytest-xdist worker the lockstep PX4 modules come first, then the groups by
+    their number of tests, largest first, as pytest-xdist orders them by default
+    (``scripts/test`` keeps this order with ``--no-loadscope-reorder``)."""
+    groups: dict[str, list[pytest.Item]] = {}
     for item in items:
-        path = item.nodeid.split("::", 1)[0]
-        px4 = path.startswith(PX4_TEST_DIRS)
-        item.add_marker(pytest.mark.xdist_group("px4-sitl" if px4 else path))
-        if px4:
+        group, realtime = xdist_group_of(item.nodeid)
+        item.add_marker(pytest.mark.xdist_group(group))
+        if realtime:
             item.add_marker(pytest.mark.realtime)
+        groups.setdefault(group, []).append(item)
+    if hasattr(config, "workerinput"):
+        order = sorted(groups, key=lambda g: (g not in PX4_LOCKSTEP_MODULES, -len(groups[g])))
+        items[:] = [item for group in order for item in groups[group]]
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
