@@ -74,9 +74,9 @@ def xdist_group_of(nodeid: str) -> tuple[str, bool]:
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group the tests for pytest-xdist's ``loadgroup``: a module's tests stay together (its
     module-scoped fixtures run once), and the other PX4 SITL modules form one group, marked
-    ``realtime``: PX4 SIH runs on the wall clock, and the short lockstep checks among them
-    (the simulator's, the rate step's) share PX4 instances with it and weigh PX4's answers
-    in time. On a pytest-xdist worker the lockstep PX4 modules come first, then the groups by
+    ``realtime``: PX4 SIH runs on the wall clock (the short lockstep checks there stay with
+    it: ``test_simulator`` flies PX4 instance 8 as ``test_runner``'s SIH run does). On a
+    pytest-xdist worker the lockstep PX4 modules come first, then the groups by
     their number of tests, largest first, as pytest-xdist orders them by default
     (``scripts/test`` keeps this order with ``--no-loadscope-reorder``)."""
     groups: dict[str, list[pytest.Item]] = {}
@@ -87,8 +87,14 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.realtime)
         groups.setdefault(group, []).append(item)
     if hasattr(config, "workerinput"):
-        order = sorted(groups, key=lambda g: (g not in PX4_LOCKSTEP_MODULES, -len(groups[g])))
+        order = xdist_order({group: len(members) for group, members in groups.items()})
         items[:] = [item for group in order for item in groups[group]]
+
+
+def xdist_order(sizes: dict[str, int]) -> list[str]:
+    """The groups (name -> number of tests, in collection order) in the order the workers
+    take them: the lockstep PX4 modules first, then the largest first; ties keep their order."""
+    return sorted(sizes, key=lambda g: (g not in PX4_LOCKSTEP_MODULES, -sizes[g]))
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
