@@ -56,9 +56,12 @@ PX4_TEST_DIRS = ("tests/px4_conformance/", "tests/sitl_plant/px4sitl/")
 
 #: PX4 SITL modules that fly PX4 in lockstep only: PX4 runs on the simulator's clock, the
 #: companion on PX4's, and the judge reads the plant's truth on the mission's sim time. They
-#: run with the tests on simulated clocks, in their own group (PX4 instances 12, 13 and 15-17,
+#: run with the tests on simulated clocks, each in its own group (PX4 instances 12, 13 and 15-18,
 #: which no other module uses), and first: their flights take the longest.
-PX4_LOCKSTEP_MODULES = ("tests/sitl_plant/px4sitl/test_px4_demo.py",)
+PX4_LOCKSTEP_MODULES = (
+    "tests/sitl_plant/px4sitl/test_px4_demo.py",
+    "tests/sitl_plant/px4sitl/test_px4_demo_stop.py",
+)
 
 
 def xdist_group_of(nodeid: str) -> tuple[str, bool]:

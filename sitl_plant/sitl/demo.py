@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -219,6 +220,28 @@ def _wait_ready(plant: subprocess.Popen[bytes], out: Path, wall_limit_s: float) 
     raise DemoError(f"cdr-plant was not ready within {wall_limit_s:g} s; see {out / 'plant.log'}")
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM during a demo: stops it as Ctrl-C does (its processes stopped in order), with
+    exit code 143."""
+
+    exit_code = 128 + signal.SIGTERM
+
+
+def raise_terminated(_signum: int, _frame: object) -> None:
+    """The demos' SIGTERM handler."""
+    raise Terminated
+
+
+def interrupted_message(summary_json: Path) -> str:
+    """The one line a demo prints when Ctrl-C or SIGTERM stopped it: how the companion stopped."""
+    try:
+        stop = json.loads(summary_json.read_text()).get("stop") or {}
+    except (OSError, ValueError):
+        return "interrupted before the companion wrote its summary"
+    how = "; ".join(str(stop[k]) for k in ("wheels", "autopilot") if stop.get(k))
+    return f"interrupted; the companion stopped: {how or 'no stop record'}"
+
+
 def companion_stop_reason(summary_json: Path) -> str:
     """Why the companion stopped, from its summary (its stop reason and its failures)."""
     try:
@@ -365,7 +388,10 @@ def run_demo(args: argparse.Namespace) -> dict[str, Any]:
         plant_cmd += ["--serial", serial_path]
     t_start = time.monotonic()
     with open(out / "plant.out", "w") as plant_out, open(out / "plant.log", "w") as plant_err:
-        plant = subprocess.Popen(plant_cmd, stdout=plant_out, stderr=plant_err)  # the child keeps its fds
+        # its own process group: a Ctrl-C at the terminal reaches this process and the companion,
+        # whose safe stop (wheels 0, disarm confirmed) needs the plant's autopilot; the plant
+        # is stopped after the companion, on the way out
+        plant = subprocess.Popen(plant_cmd, stdout=plant_out, stderr=plant_err, process_group=0)
     companion = None
     result: dict[str, Any] = {}
     try:
@@ -582,8 +608,12 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     if a.px4_version is None:
         a.px4_version = "1.13.3" if a.profile == "actuator-legacy" else "1.15.2"
+    signal.signal(signal.SIGTERM, raise_terminated)  # stop the children on the way out
     try:
         summary = run_demo(a)
+    except KeyboardInterrupt as e:  # Ctrl-C (130) or SIGTERM (143)
+        print(f"sitl-demo: {interrupted_message(Path(a.out) / 'companion_summary.json')}", file=sys.stderr)
+        return getattr(e, "exit_code", 130)
     except (RuntimeError, OSError) as e:
         print(f"sitl-demo: {type(e).__name__ + ': ' if not str(e) else ''}{e or 'failed'}", file=sys.stderr)
         print("sitl-demo: FAIL (no judgement)")

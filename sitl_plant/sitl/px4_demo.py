@@ -47,7 +47,14 @@ from mavlink_bridge.profiles import SetpointProfile
 from mavlink_bridge.px4_modes import OFFBOARD
 from sitl_plant.px4sitl.runner import OPERATOR_RX_IDS, Px4Sitl, Px4SitlError, find_build, gcs_link
 from sitl_plant.px4sitl.simulator import GeoOrigin, airframe_params, estimator_params
-from sitl_plant.sitl.demo import companion_stop_reason, judge, read_csv, truth_summary
+from sitl_plant.sitl.demo import (
+    companion_stop_reason,
+    interrupted_message,
+    judge,
+    raise_terminated,
+    read_csv,
+    truth_summary,
+)
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
 from sitl_plant.sitl.procs import (
     CAN_TRANSPORTS,
@@ -358,7 +365,9 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
     t_start = time.monotonic()
     sim_out = open(out / "sim.out", "w")  # noqa: SIM115 - closed in finally
     sim_log = open(out / "sim.log", "w")  # noqa: SIM115
-    sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=sim_log)
+    # its own process group, as PX4's: a Ctrl-C at the terminal reaches this process and the
+    # companion, whose safe stop needs PX4's clock (the simulator's steps) to be answered
+    sim = subprocess.Popen(sim_cmd, stdout=sim_out, stderr=sim_log, process_group=0)
     companion = None
     px4 = Px4Sitl(
         build,
@@ -549,9 +558,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="out/sitl-demo-px4")
     ap.add_argument("--summary-json", type=Path)
     a = ap.parse_args(argv)
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # stop the children on the way out
+    signal.signal(signal.SIGTERM, raise_terminated)  # stop the children on the way out
     try:
         summary = run_px4_demo(a)
+    except KeyboardInterrupt as e:  # Ctrl-C (130) or SIGTERM (143)
+        why = interrupted_message(Path(a.out) / "companion_summary.json")
+        print(f"sitl-demo --px4: {why}", file=sys.stderr)
+        return getattr(e, "exit_code", 130)
     except (RuntimeError, OSError, Px4SitlError) as e:
         print(f"sitl-demo --px4: {e}", file=sys.stderr)
         return 1
