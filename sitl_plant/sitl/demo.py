@@ -608,7 +608,10 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     if a.px4_version is None:
         a.px4_version = "1.13.3" if a.profile == "actuator-legacy" else "1.15.2"
-    signal.signal(signal.SIGTERM, raise_terminated)  # stop the children on the way out
+    # Ctrl-C and SIGTERM stop the children on the way out, also when this process was started
+    # with SIGINT ignored (as a background job or by a pytest-xdist worker is)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, raise_terminated)
     try:
         summary = run_demo(a)
     except KeyboardInterrupt as e:  # Ctrl-C (130) or SIGTERM (143)

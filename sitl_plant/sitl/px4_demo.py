@@ -558,7 +558,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="out/sitl-demo-px4")
     ap.add_argument("--summary-json", type=Path)
     a = ap.parse_args(argv)
-    signal.signal(signal.SIGTERM, raise_terminated)  # stop the children on the way out
+    # Ctrl-C and SIGTERM stop the children on the way out, also when this process was started
+    # with SIGINT ignored (as a background job or by a pytest-xdist worker is)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, raise_terminated)
     try:
         summary = run_px4_demo(a)
     except KeyboardInterrupt as e:  # Ctrl-C (130) or SIGTERM (143)
