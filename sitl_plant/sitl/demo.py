@@ -14,6 +14,7 @@ prints a summary judged from the plant's truth log (not from the companion's vie
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import re
@@ -23,7 +24,7 @@ import sys
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -227,9 +228,24 @@ class Terminated(KeyboardInterrupt):
     exit_code = 128 + signal.SIGTERM
 
 
-def raise_terminated(_signum: int, _frame: object) -> None:
-    """The demos' SIGTERM handler."""
+def _raise_terminated(_signum: int, _frame: object) -> None:
     raise Terminated
+
+
+@contextlib.contextmanager
+def stop_signals() -> Iterator[None]:
+    """While a demo runs: Ctrl-C raises KeyboardInterrupt, also when the process was started
+    with SIGINT ignored (a background job of a script inherits the ignore), and SIGTERM raises
+    :class:`Terminated`, so the demo stops its processes in order on the way out. The handlers
+    before are restored after."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        for signum, handler in old.items():
+            signal.signal(signum, handler)
 
 
 def interrupted_message(summary_json: Path) -> str:
@@ -608,12 +624,9 @@ def main(argv: list[str] | None = None) -> int:
     a = build_parser().parse_args(argv)
     if a.px4_version is None:
         a.px4_version = "1.13.3" if a.profile == "actuator-legacy" else "1.15.2"
-    # Ctrl-C and SIGTERM stop the children on the way out, also when this process was started
-    # with SIGINT ignored (as a background job or by a pytest-xdist worker is)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, raise_terminated)
     try:
-        summary = run_demo(a)
+        with stop_signals():
+            summary = run_demo(a)
     except KeyboardInterrupt as e:  # Ctrl-C (130) or SIGTERM (143)
         print(f"sitl-demo: {interrupted_message(Path(a.out) / 'companion_summary.json')}", file=sys.stderr)
         return getattr(e, "exit_code", 130)

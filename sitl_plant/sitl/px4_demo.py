@@ -30,7 +30,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import signal
 import subprocess
 import sys
 import time
@@ -51,8 +50,8 @@ from sitl_plant.sitl.demo import (
     companion_stop_reason,
     interrupted_message,
     judge,
-    raise_terminated,
     read_csv,
+    stop_signals,
     truth_summary,
 )
 from sitl_plant.sitl.plant_cli import CIRCLE_DISTURBANCE
@@ -558,12 +557,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default="out/sitl-demo-px4")
     ap.add_argument("--summary-json", type=Path)
     a = ap.parse_args(argv)
-    # Ctrl-C and SIGTERM stop the children on the way out, also when this process was started
-    # with SIGINT ignored (as a background job or by a pytest-xdist worker is)
-    signal.signal(signal.SIGINT, signal.default_int_handler)
-    signal.signal(signal.SIGTERM, raise_terminated)
     try:
-        summary = run_px4_demo(a)
+        with stop_signals():
+            summary = run_px4_demo(a)
     except KeyboardInterrupt as e:  # Ctrl-C (130) or SIGTERM (143)
         why = interrupted_message(Path(a.out) / "companion_summary.json")
         print(f"sitl-demo --px4: {why}", file=sys.stderr)

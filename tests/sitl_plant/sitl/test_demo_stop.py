@@ -16,6 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from sitl_plant.sitl.demo import Terminated, stop_signals
+
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
 #: dead-process guard only: the companion reaches its mission in seconds of sim time
@@ -72,3 +74,19 @@ def test_a_demo_stopped_in_flight_stops_the_companion_disarmed_then_the_plant(tm
     # the plant was stopped after the companion, cleanly: its summary is written
     plant = json.loads((tmp_path / "plant_summary.json").read_text())
     assert plant["physics_time_s"] > 0.0
+
+
+def test_stop_signals_take_ctrl_c_even_when_ignored_and_restore_the_handlers() -> None:
+    before = signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a background job starts
+    try:
+        term_before = signal.getsignal(signal.SIGTERM)
+        with pytest.raises(KeyboardInterrupt) as interrupt, stop_signals():
+            signal.raise_signal(signal.SIGINT)
+        assert getattr(interrupt.value, "exit_code", 130) == 130
+        with pytest.raises(Terminated) as term, stop_signals():
+            signal.raise_signal(signal.SIGTERM)
+        assert term.value.exit_code == 143
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) is term_before
+    finally:
+        signal.signal(signal.SIGINT, before)
