@@ -274,9 +274,7 @@ def companion_stop_reason(summary_json: Path) -> str:
 SETUP_STALL_FACTOR = 5.0
 
 
-def wait_for_log_line(
-    path: Path, text: str, proc: subprocess.Popen[bytes], limit_s: float, what: str
-) -> None:
+def wait_for_log_line(path: Path, text: str, proc: subprocess.Popen[Any], limit_s: float, what: str) -> None:
     """Wait until ``text`` is in the log ``path`` of ``proc``; DemoError if ``proc`` exits
     first or after ``limit_s`` wall seconds (a dead-process guard, not a behaviour timer)."""
     t0 = time.monotonic()

@@ -13,12 +13,12 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from sitl_plant.px4sitl.runner import ENV_VAR, list_builds
+from sitl_plant.sitl.demo import wait_for_log_line
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
@@ -40,13 +40,8 @@ def test_ctrl_c_in_flight_on_real_px4_ends_with_px4s_disarm_confirmed(tmp_path: 
     cmd = [sys.executable, "-m", "sitl_plant.sitl.px4_demo", "--px4", "--px4-version", VERSION]
     cmd += ["--profile", "rates", "--px4-instance", str(INSTANCE), "--out", str(tmp_path)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0)
-    log = tmp_path / "companion.log"
     try:
-        t0 = time.monotonic()
-        while "-> mission" not in (log.read_text(errors="replace") if log.exists() else ""):
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() - t0 < MISSION_WAIT_S, "the companion never reached its mission"
-            time.sleep(0.2)
+        wait_for_log_line(tmp_path / "companion.log", "-> mission", proc, MISSION_WAIT_S, "no mission")
         os.killpg(proc.pid, signal.SIGINT)  # what the terminal sends its foreground group
         out, err = proc.communicate(timeout=120)
     finally:

@@ -11,12 +11,11 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
-from sitl_plant.sitl.demo import Terminated, stop_signals
+from sitl_plant.sitl.demo import Terminated, stop_signals, wait_for_log_line
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(300)]
 
@@ -39,14 +38,6 @@ def _start_demo(out: Path) -> subprocess.Popen[str]:
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, process_group=0)
 
 
-def _wait_for_mission(proc: subprocess.Popen[str], log: Path) -> None:
-    t0 = time.monotonic()
-    while "-> mission" not in (log.read_text(errors="replace") if log.exists() else ""):
-        assert proc.poll() is None, proc.communicate()
-        assert time.monotonic() - t0 < MISSION_WAIT_S, "the companion never reached its mission"
-        time.sleep(0.2)
-
-
 @pytest.mark.parametrize(
     ("how", "exit_code"),
     [("ctrl-c", 128 + signal.SIGINT.value), ("sigterm", 128 + signal.SIGTERM.value)],
@@ -54,7 +45,7 @@ def _wait_for_mission(proc: subprocess.Popen[str], log: Path) -> None:
 def test_a_demo_stopped_in_flight_stops_the_companion_disarmed_then_the_plant(tmp_path, how, exit_code):
     proc = _start_demo(tmp_path)
     try:
-        _wait_for_mission(proc, tmp_path / "companion.log")
+        wait_for_log_line(tmp_path / "companion.log", "-> mission", proc, MISSION_WAIT_S, "no mission")
         if how == "ctrl-c":
             os.killpg(proc.pid, signal.SIGINT)  # what the terminal sends its foreground group
         else:
