@@ -1,5 +1,6 @@
 """How ``scripts/test`` splits and orders the suite (``tests/conftest.py``): the real-PX4 demo's
-lockstep flights run with the tests on simulated clocks, first; PX4 SIH's modules stay real-time."""
+lockstep flights run with the tests on simulated clocks, first; PX4 SIH's modules stay real-time,
+on one of the real-time part's two workers."""
 
 from __future__ import annotations
 
@@ -32,6 +33,24 @@ def test_the_test_command_keeps_that_order() -> None:
     script = (ROOT / "scripts" / "test").read_text()
     first_part = next(line for line in script.splitlines() if '-m "not realtime"' in line)
     assert "--dist loadgroup" in first_part and "--no-loadscope-reorder" in first_part
+
+
+def test_the_real_time_part_runs_two_at_a_time_and_px4s_real_time_modules_one_after_another() -> None:
+    """Two workers, whatever the cores (the real-time margins are for a loaded 2-core machine);
+    the PX4 SITL modules share one group, so no two of them run at once (their PX4 instances)."""
+    script = (ROOT / "scripts" / "test").read_text()
+    second_part = next(line for line in script.splitlines() if "-m realtime" in line)
+    assert "-n 2 " in second_part and "--dist loadgroup" in second_part
+    groups = {
+        xdist_group_of(f"{path}::test_a")
+        for path in (
+            "tests/px4_conformance/test_side_by_side.py",
+            "tests/sitl_plant/px4sitl/test_rate_step.py",
+            "tests/sitl_plant/px4sitl/test_simulator.py",
+            "tests/sitl_plant/px4sitl/test_runner.py",
+        )
+    }
+    assert groups == {("px4-sitl", True)}
 
 
 def test_not_realtime_selects_the_demo_flights_and_leaves_px4_sih_to_the_real_time_part() -> None:
