@@ -11,7 +11,11 @@ HOLD) wait for the COMMAND_ACK *and* for the heartbeat showing the new state. ST
 is kept (``status_texts``) so a refusal can be shown with PX4's reason. Setpoints go out in
 the configured :class:`SetpointProfile`.
 
-Blocking helpers wait on the injected clock (wall clock on the real companion);
+Commands' ack and confirmation windows, and the blocking helpers' waits, run on
+:meth:`AutopilotLink.command_time`: the injected clock (wall clock on the real companion), or
+with ``commands_on_autopilot_time`` (lockstep SITL) the autopilot's time, so that a loaded
+machine, which slows the plant and with it the autopilot's clock, does not shorten them; the
+wall clock then only ends a wait whose autopilot time stands still (``dead_peer_timeout_s``).
 ``autopilot_time_s`` is the newest time_boot_ms of a validated sample, s.
 """
 
@@ -74,6 +78,13 @@ class AutopilotLinkConfig:
     keepalive_on_autopilot_time: bool = False
     """Schedule the keep-alive on the autopilot's time (time_boot_ms of its samples, as in
     lockstep SITL where the plant is the clock) instead of the link's wall clock."""
+    commands_on_autopilot_time: bool = False
+    """Time the commands' ack and confirmation windows (``command_ack_timeout_s``,
+    ``state_confirm_timeout_s``) on the autopilot's time (lockstep SITL, where the plant is the
+    clock) instead of the link's clock: see :meth:`AutopilotLink.command_time`."""
+    dead_peer_timeout_s: float = 10.0
+    """With ``commands_on_autopilot_time``: a blocking wait gives up once the autopilot's time
+    has not advanced for this long on the link's (wall) clock, s."""
     signing: SigningConfig | None = None  # MAVLink 2 signing (None = unsigned link)
     rx_ids: frozenset[int] | None = None
     """Receive only these message ids (``MavConnection``'s ``rx_ids``; None: all). A link that
@@ -172,6 +183,12 @@ class AutopilotLink:
         self.connection = connection
         self._clock = clock
         self._t0 = clock()
+        self._ap_elapsed_s = 0.0
+        """Autopilot time passed since it was first known, s (monotonic across a reboot)."""
+        self._ap_known_at: float | None = None
+        """:meth:`command_time` when the autopilot's time was first known (None: not yet)."""
+        self._ap_advanced_wall_s = self._t0
+        """The link's clock when the autopilot's time last advanced."""
         self._next_heartbeat_s = -math.inf
         self._next_keepalive_s = -math.inf
         self.state: AutopilotState | None = None
@@ -184,7 +201,7 @@ class AutopilotLink:
         self.commands = CommandSender(
             connection,
             self.target,
-            clock,
+            self.command_time,
             config.command_ack_timeout_s,
             config.command_attempts,
             config.state_confirm_timeout_s,
@@ -257,20 +274,45 @@ class AutopilotLink:
         """Newest autopilot time; an autopilot reboot (the guard re-bases) starts it again."""
         reboots = self.guard.counters["autopilot_reboot"]
         if self.autopilot_time_s is None or reboots != self._reboots_seen:
+            if self._ap_known_at is None:
+                self._ap_known_at = self._clock() - self._t0
             self.autopilot_time_s = t_s
             self._reboots_seen = reboots
-        else:
-            self.autopilot_time_s = max(self.autopilot_time_s, t_s)
+            self._ap_advanced_wall_s = self._clock()
+        elif t_s > self.autopilot_time_s:
+            self._ap_elapsed_s += t_s - self.autopilot_time_s
+            self.autopilot_time_s = t_s
+            self._ap_advanced_wall_s = self._clock()
+
+    def command_time(self) -> float:
+        """The clock of the commands' windows and the blocking waits, s: the link's clock; with
+        ``commands_on_autopilot_time`` the link's time since start until the autopilot's time
+        is known, and from then on advancing with the autopilot's time only (monotonic, also
+        across an autopilot reboot)."""
+        if not self.config.commands_on_autopilot_time:
+            return self._clock()
+        if self._ap_known_at is None:
+            return self._clock() - self._t0
+        return self._ap_known_at + self._ap_elapsed_s
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
-        """Service the link until ``predicate()`` holds or ``timeout_s`` of wall time passed."""
-        deadline = self._clock() + timeout_s
+        """Service the link until ``predicate()`` holds or ``timeout_s`` passed on
+        :meth:`command_time`; on the autopilot's time also once that time has stood still for
+        ``dead_peer_timeout_s`` of the link's clock (a dead or frozen autopilot)."""
+        deadline = self.command_time() + timeout_s
+        on_autopilot_time = self.config.commands_on_autopilot_time
         while True:
             self.service()
             if predicate():
                 return True
-            remaining = deadline - self._clock()
+            remaining = deadline - self.command_time()
             if remaining <= 0:
+                return False
+            if (
+                on_autopilot_time
+                and self._ap_known_at is not None
+                and self._clock() - self._ap_advanced_wall_s > self.config.dead_peer_timeout_s
+            ):
                 return False
             self.connection.wait_readable(min(0.01, remaining))
 

@@ -31,7 +31,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from pymavlink.generator import mavcrc
 
 #: Messages decoded by :class:`HotDecoder`: the telemetry of the control loop (companion side),
-#: its set-points (autopilot side, e.g. the SITL stand-in) and the other periodic streams.
+#: its set-points (autopilot side, e.g. the SITL stand-in), the other periodic streams (also
+#: those of PX4's onboard link that the companion does not read) and the acknowledgement of
+#: the set-point PX4 answers every cycle (COMMAND_ACK of MAV_CMD_DO_SET_ACTUATOR).
 HOT_RX: tuple[type[mavlink.MAVLink_message], ...] = (
     mavlink.MAVLink_attitude_message,
     mavlink.MAVLink_local_position_ned_message,
@@ -44,9 +46,17 @@ HOT_RX: tuple[type[mavlink.MAVLink_message], ...] = (
     mavlink.MAVLink_timesync_message,
     mavlink.MAVLink_servo_output_raw_message,
     mavlink.MAVLink_actuator_output_status_message,
+    mavlink.MAVLink_command_ack_message,
+    mavlink.MAVLink_global_position_int_message,
+    mavlink.MAVLink_odometry_message,
+    mavlink.MAVLink_altitude_message,
+    mavlink.MAVLink_vfr_hud_message,
+    mavlink.MAVLink_gps_raw_int_message,
+    mavlink.MAVLink_attitude_target_message,
 )
-#: Messages packed by :func:`pack`: the set-points of the control loop (companion side) and
-#: the periodic telemetry streams (autopilot side, e.g. the SITL stand-in).
+#: Messages packed by :func:`pack`: the set-points of the control loop (companion side),
+#: the periodic telemetry streams (autopilot side, e.g. the SITL stand-in) and the sensor
+#: messages a HIL simulator sends PX4 every step (``sitl_plant.px4sitl.simulator``).
 HOT_TX: tuple[type[mavlink.MAVLink_message], ...] = (
     mavlink.MAVLink_set_actuator_control_target_message,
     mavlink.MAVLink_command_long_message,
@@ -60,6 +70,8 @@ HOT_TX: tuple[type[mavlink.MAVLink_message], ...] = (
     mavlink.MAVLink_timesync_message,
     mavlink.MAVLink_servo_output_raw_message,
     mavlink.MAVLink_actuator_output_status_message,
+    mavlink.MAVLink_hil_sensor_message,
+    mavlink.MAVLink_hil_gps_message,
 )
 
 _V2_MAGIC = mavlink.PROTOCOL_MARKER_V2

@@ -247,7 +247,12 @@ class RunSettings:
         choices=("disarm", "hold"),
     )
     stop_confirm_timeout_s: float = setting(
-        3.0, "how long a safe stop waits for the autopilot to confirm", "s", 0.1, 60.0
+        3.0,
+        "how long a safe stop waits for the autopilot to confirm (with control.clock = autopilot, "
+        "on the autopilot's time)",
+        "s",
+        0.1,
+        60.0,
     )
     arm_timeout_s: float = setting(
         60.0,
@@ -259,7 +264,8 @@ class RunSettings:
     arm_retry_s: float = setting(1.0, "with arm: period of the OFFBOARD and arm requests", "s", 0.1, 10.0)
     dead_peer_timeout_s: float = setting(
         10.0,
-        "with control.clock = autopilot: no message at all for this long (wall clock) is a dead peer",
+        "with control.clock = autopilot: no message at all for this long (wall clock) is a dead peer, "
+        "and a command's wait ends once the autopilot's time has stood still this long",
         "s",
         0.5,
         3600.0,

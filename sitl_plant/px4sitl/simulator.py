@@ -540,8 +540,9 @@ class HilSimulator:
         self._truth.write(",".join(TRUTH_COLUMNS) + "\n")
 
     # --- one step -----------------------------------------------------------------------
-    def sensor_messages(self) -> list[Any]:
-        """The messages of this sensor step: HIL_GPS when due, then HIL_SENSOR."""
+    def sensor_values(self) -> list[tuple[type[mavlink.MAVLink_message], tuple[Any, ...]]]:
+        """(class, constructor values) of this sensor step's messages: HIL_GPS when due, then
+        HIL_SENSOR. Draws the step's sensor noise, so call it once per step."""
         c, s = self.config, self.plant.state
         p = c.params
         t_us = self.time_usec
@@ -561,48 +562,44 @@ class HilSimulator:
             fields |= BARO_BITS
             pressure = isa_pressure_hpa(alt) + gauss(0.0, c.noise.baro_hpa)
             temp = isa_temperature_c(alt)
-        out: list[Any] = []
+        out: list[tuple[type[mavlink.MAVLink_message], tuple[Any, ...]]] = []
         if n % round(c.sensor_hz / c.gps_hz) == 0:
             lat, lon = local_to_geodetic(s[0], s[1], c.origin)
             vn, ve, vd = ned_velocity(s)
             cog = math.degrees(math.atan2(ve, vn)) % 360.0
-            out.append(
-                self.mav.hil_gps_encode(
-                    t_us,
-                    3,
-                    round(lat * 1e7),
-                    round(lon * 1e7),
-                    round(alt * 1000.0),
-                    30,
-                    40,
-                    round(math.hypot(vn, ve) * 100.0),
-                    round(vn * 100.0),
-                    round(ve * 100.0),
-                    round(vd * 100.0),
-                    round(cog * 100.0) % 36000,
-                    10,
-                )
-            )
-            self.counters.gps_sent += 1
-        out.append(
-            self.mav.hil_sensor_encode(
+            gps = (
                 t_us,
-                *acc,
-                *gyro,
-                *mag,
-                pressure,
-                0.0,
-                alt,
-                temp,
-                fields,
-                0,
+                3,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                round(alt * 1000.0),
+                30,
+                40,
+                round(math.hypot(vn, ve) * 100.0),
+                round(vn * 100.0),
+                round(ve * 100.0),
+                round(vd * 100.0),
+                round(cog * 100.0) % 36000,
+                10,
             )
-        )
+            out.append((mavlink.MAVLink_hil_gps_message, gps))
+            self.counters.gps_sent += 1
+        sensor = (t_us, *acc, *gyro, *mag, pressure, 0.0, alt, temp, fields, 0)
+        out.append((mavlink.MAVLink_hil_sensor_message, sensor))
         return out
 
-    def _send(self, msgs: list[Any]) -> None:
+    def sensor_messages(self) -> list[Any]:
+        """This sensor step's messages as pymavlink objects (:meth:`sensor_values`)."""
+        return [cls(*values) for cls, values in self.sensor_values()]
+
+    def sensor_frames(self) -> bytes:
+        """This sensor step's messages as the bytes that go to PX4: ``fastpath.pack_values``
+        (pymavlink's own layouts and CRC), the sequence number advancing per frame as
+        ``MAVLink.send`` advances it (:meth:`sensor_values`)."""
+        return b"".join(fastpath.pack_values(cls, values, self.mav) for cls, values in self.sensor_values())
+
+    def _send(self, data: bytes) -> None:
         assert self._conn is not None
-        data = b"".join(m.pack(self.mav) for m in msgs)
         self._conn.setblocking(True)
         try:
             self._conn.sendall(data)
@@ -836,7 +833,7 @@ class HilSimulator:
         # this step (after the last wait), is answered before the physics steps
         att_mark, sp_mark, can_before = self._answered if self._answered is not None else (0, 0, ())
         before = (att_mark, sp_mark)
-        self._send(self.sensor_messages())
+        self._send(self.sensor_frames())
         self._wait_for_actuators()
         self._wait_for_companion(*before, can_before)
         if r is not None and r.attitudes > before[0] and r.last_attitude_ms is not None:

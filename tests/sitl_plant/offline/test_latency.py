@@ -8,6 +8,8 @@ predicts the rate over that delay (control.yaw_rate_prediction = model), the pap
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
@@ -26,6 +28,7 @@ PX4_LINK = Latency(rate_lowpass_hz=40.0, measurement_delay_s=0.004, wheel_delay_
 LATE_WHEELS = Latency(wheel_delay_s=0.006)
 
 
+@functools.cache  # deterministic (seed 0); the tests only read the trace, so each flight flies once
 def _circle(prediction: str, latency: Latency | None, duration_s: float = 30.0) -> Trace:
     settings = load_settings(overrides=[f"control.yaw_rate_prediction={prediction}"])
     p = RobotParams()

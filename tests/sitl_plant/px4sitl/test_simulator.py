@@ -130,6 +130,24 @@ def test_sensor_step_carries_the_groups_due() -> None:
     assert only_imu[0].fields_updated == ACCEL_BITS | GYRO_BITS and only_imu[0].time_usec == 8000
 
 
+def test_sensor_frames_are_pymavlinks_send_of_the_sensor_messages() -> None:
+    """The bytes that go to PX4 each step (``fastpath.pack_values``) are what pymavlink's
+    ``MAVLink.send`` writes for the step's messages, sequence numbers included, over steps with
+    and without GPS, magnetometer and barometer."""
+    fast = HilSimulator(HilConfig(gps_hz=10.0, mag_hz=50.0, baro_hz=25.0, seed=5))
+    ref = HilSimulator(HilConfig(gps_hz=10.0, mag_hz=50.0, baro_hz=25.0, seed=5))
+    sent: list[bytes] = []
+    ref.mav.file = type("F", (), {"write": lambda self, b: sent.append(bytes(b))})()
+    for step in range(60):
+        fast._step = ref._step = step
+        frames = fast.sensor_frames()
+        sent.clear()
+        for msg in ref.sensor_messages():
+            ref.mav.send(msg)
+        assert frames == b"".join(sent), step
+    assert fast.mav.seq == ref.mav.seq == (60 + 3) % 256  # 60 HIL_SENSOR, 3 HIL_GPS (10 Hz of 250 Hz)
+
+
 def test_sensor_rates_must_divide_the_physics() -> None:
     with pytest.raises(ValueError, match="multiple"):
         HilConfig(physics_hz=1000.0, sensor_hz=300.0)
