@@ -13,7 +13,7 @@ the configured :class:`SetpointProfile`.
 
 Commands' ack and confirmation windows, and the blocking helpers' waits, run on
 :meth:`AutopilotLink.command_time`: the injected clock (wall clock on the real companion), or
-with ``commands_on_autopilot_time`` (lockstep SITL) the autopilot's time, so that a loaded
+with ``on_autopilot_time`` (lockstep SITL) the autopilot's time, so that a loaded
 machine, which slows the plant and with it the autopilot's clock, does not shorten them; the
 wall clock then only ends a wait whose autopilot time stands still (``dead_peer_timeout_s``).
 ``autopilot_time_s`` is the newest time_boot_ms of a validated sample, s.
@@ -75,16 +75,14 @@ class AutopilotLinkConfig:
     command_attempts: int = 3
     state_confirm_timeout_s: float = 2.5  # heartbeat must show the state within this
     offboard_keepalive_hz: float = 10.0  # zero-rate SET_ATTITUDE_TARGET with actuator-set
-    keepalive_on_autopilot_time: bool = False
-    """Schedule the keep-alive on the autopilot's time (time_boot_ms of its samples, as in
-    lockstep SITL where the plant is the clock) instead of the link's wall clock."""
-    commands_on_autopilot_time: bool = False
-    """Time the commands' ack and confirmation windows (``command_ack_timeout_s``,
-    ``state_confirm_timeout_s``) on the autopilot's time (lockstep SITL, where the plant is the
-    clock) instead of the link's clock: see :meth:`AutopilotLink.command_time`."""
+    on_autopilot_time: bool = False
+    """Run the link's timers on the autopilot's time (time_boot_ms of its samples, as in lockstep
+    SITL where the plant is the clock) instead of the link's wall clock: the keep-alive's
+    schedule, and the commands' ack and confirmation windows (``command_ack_timeout_s``,
+    ``state_confirm_timeout_s``; see :meth:`AutopilotLink.command_time`)."""
     dead_peer_timeout_s: float = 10.0
-    """With ``commands_on_autopilot_time``: a blocking wait gives up once the autopilot's time
-    has not advanced for this long on the link's (wall) clock, s."""
+    """With ``on_autopilot_time``: a blocking wait gives up once the autopilot's time has not
+    advanced for this long on the link's (wall) clock, s."""
     signing: SigningConfig | None = None  # MAVLink 2 signing (None = unsigned link)
     rx_ids: frozenset[int] | None = None
     """Receive only these message ids (``MavConnection``'s ``rx_ids``; None: all). A link that
@@ -286,10 +284,10 @@ class AutopilotLink:
 
     def command_time(self) -> float:
         """The clock of the commands' windows and the blocking waits, s: the link's clock; with
-        ``commands_on_autopilot_time`` the link's time since start until the autopilot's time
+        ``on_autopilot_time`` the link's time since start until the autopilot's time
         is known, and from then on advancing with the autopilot's time only (monotonic, also
         across an autopilot reboot)."""
-        if not self.config.commands_on_autopilot_time:
+        if not self.config.on_autopilot_time:
             return self._clock()
         if self._ap_known_at is None:
             return self._clock() - self._t0
@@ -300,7 +298,7 @@ class AutopilotLink:
         :meth:`command_time`; on the autopilot's time also once that time has stood still for
         ``dead_peer_timeout_s`` of the link's clock (a dead or frozen autopilot)."""
         deadline = self.command_time() + timeout_s
-        on_autopilot_time = self.config.commands_on_autopilot_time
+        on_autopilot_time = self.config.on_autopilot_time
         while True:
             self.service()
             if predicate():
@@ -455,7 +453,7 @@ class AutopilotLink:
         else:
             msg = encode_actuator_set(mav, self.target, setpoint)
             t_ap = self.autopilot_time_s
-            on_ap = self.config.keepalive_on_autopilot_time and t_ap is not None
+            on_ap = self.config.on_autopilot_time and t_ap is not None
             self._maybe_send_keepalive(t_ap if on_ap and t_ap is not None else elapsed_s)
         self.connection.send(msg)
         self.setpoints.sent += 1

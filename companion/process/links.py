@@ -41,8 +41,7 @@ def link_config(s: Settings) -> AutopilotLinkConfig:
         control_rate_hz=s.control.rate_hz,
         local_position_rate_hz=m.position_rate_hz,
         state_confirm_timeout_s=s.run.stop_confirm_timeout_s,
-        keepalive_on_autopilot_time=s.control.clock == "autopilot",
-        commands_on_autopilot_time=s.control.clock == "autopilot",
+        on_autopilot_time=s.control.clock == "autopilot",
         dead_peer_timeout_s=s.run.dead_peer_timeout_s,
         signing=signing,
     )

@@ -344,7 +344,7 @@ def test_actuator_set_keepalive_runs_on_the_configured_clock(on_autopilot_time):
     config = AutopilotLinkConfig(
         link="udpin://127.0.0.1:0",
         profile=SetpointProfile.ACTUATOR_SET,
-        keepalive_on_autopilot_time=on_autopilot_time,
+        on_autopilot_time=on_autopilot_time,
     )
     link = AutopilotLink(config, connection=conn, clock=lambda: 100.0)  # type: ignore[arg-type]
     for k in range(250):

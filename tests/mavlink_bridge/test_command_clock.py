@@ -1,4 +1,4 @@
-"""The companion's command windows on the autopilot's time (``commands_on_autopilot_time``, set by
+"""The companion's command windows on the autopilot's time (``on_autopilot_time``, set by
 ``control.clock = autopilot`` in lockstep): a loaded machine slows the plant and with it the
 autopilot's clock, and PX4 confirms a disarm only with its next 1 Hz HEARTBEAT on that clock."""
 
@@ -66,7 +66,7 @@ def _link(peer: _SlowAutopilot, on_autopilot_time: bool) -> AutopilotLink:
     config = AutopilotLinkConfig(
         link="udpin://127.0.0.1:0",
         state_confirm_timeout_s=2.5,
-        commands_on_autopilot_time=on_autopilot_time,
+        on_autopilot_time=on_autopilot_time,
         dead_peer_timeout_s=10.0,
     )
     conn = MavConnection(peer, 1, ONBOARD_COMPUTER_COMPID, SourceFilter(1, 1))
