@@ -27,7 +27,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -52,6 +52,8 @@ from .profiles import (
 )
 from .px4_modes import HOLD, OFFBOARD, Px4Mode, decode_custom_mode, do_set_mode_params
 from .signing import LinkSigning, SigningConfig
+
+T = TypeVar("T")
 
 log = logging.getLogger(__name__)
 
@@ -297,21 +299,40 @@ class AutopilotLink:
         """Service the link until ``predicate()`` holds or ``timeout_s`` passed on
         :meth:`command_time`; on the autopilot's time also once that time has stood still for
         ``dead_peer_timeout_s`` of the link's clock (a dead or frozen autopilot)."""
+        return self._wait(lambda _msgs: True if predicate() else None, timeout_s) is not None
+
+    def wait_for(self, match: Callable[[MavMessage], T | None], timeout_s: float) -> T | None:
+        """Service the link until ``match`` gives a value (not None) for a received message,
+        and return it; None once the wait ends as :meth:`wait_until`'s does."""
+
+        def first(msgs: list[MavMessage]) -> T | None:
+            for msg in msgs:
+                found = match(msg)
+                if found is not None:
+                    return found
+            return None
+
+        return self._wait(first, timeout_s)
+
+    def _wait(self, step: Callable[[list[MavMessage]], T | None], timeout_s: float) -> T | None:
+        """``step(messages of one service())`` until it gives a value; None after ``timeout_s``
+        on :meth:`command_time`, or on the autopilot's time once that time has stood still for
+        ``dead_peer_timeout_s`` of the link's clock."""
         deadline = self.command_time() + timeout_s
         on_autopilot_time = self.config.on_autopilot_time
         while True:
-            self.service()
-            if predicate():
-                return True
+            found = step(self.service())
+            if found is not None:
+                return found
             remaining = deadline - self.command_time()
             if remaining <= 0:
-                return False
+                return None
             if (
                 on_autopilot_time
                 and self._ap_known_at is not None
                 and self._clock() - self._ap_advanced_wall_s > self.config.dead_peer_timeout_s
             ):
-                return False
+                return None
             self.connection.wait_readable(min(0.01, remaining))
 
     def wait_readable(self, timeout_s: float) -> bool:

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import math
 import struct
-import time
 from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_bridge.autopilot import AutopilotLink
+from mavlink_bridge.connection import MavMessage
 
 ParamValue = int | float
 
@@ -69,8 +69,10 @@ def same_value(a: ParamValue, b: ParamValue, param_type: int) -> bool:
 class ParamClient:
     """Read and set parameters of the autopilot on ``link`` (its target sysid/compid).
 
-    A name the autopilot did not answer after ``attempts`` reads (``timeout_s`` each, wall
-    clock) is remembered as absent for this client's life, and read again as None without
+    A name the autopilot did not answer after ``attempts`` reads (``timeout_s`` each, on the
+    link's :meth:`~mavlink_bridge.autopilot.AutopilotLink.command_time`: the wall clock, or the
+    autopilot's time in lockstep, so that a loaded machine does not make a parameter look
+    absent) is remembered as absent for this client's life, and read again as None without
     asking: PX4's parameters are compiled in, none appears while it runs, and each read of one
     it lacks costs ``attempts × timeout_s`` (1.5 s; PX4 SITL has no MAV_x_CONFIG, for one)."""
 
@@ -82,20 +84,18 @@ class ParamClient:
         self.absent: set[str] = set()
 
     def _await_value(self, name: str) -> Param | None:
-        """Service the link until a PARAM_VALUE for ``name`` arrives or the timeout passes."""
-        deadline = time.monotonic() + self.timeout_s
-        while True:
-            found = None
-            for msg in self.link.service():
-                if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_PARAM_VALUE and param_name(msg.param_id) == name:
-                    found = Param(name, decode_value(msg.param_value, msg.param_type), msg.param_type)
-            if found is not None:
-                self.cache[name] = found
-                return found
-            left = deadline - time.monotonic()
-            if left <= 0:
-                return None
-            self.link.connection.wait_readable(min(0.02, left))
+        """Service the link until a PARAM_VALUE for ``name`` arrives or ``timeout_s`` passes on
+        the link's command clock (:meth:`AutopilotLink.wait_for`)."""
+
+        def value_of(msg: MavMessage) -> Param | None:
+            if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_PARAM_VALUE and param_name(msg.param_id) == name:
+                return Param(name, decode_value(msg.param_value, msg.param_type), msg.param_type)
+            return None
+
+        found = self.link.wait_for(value_of, self.timeout_s)
+        if found is not None:
+            self.cache[name] = found
+        return found
 
     def read(self, name: str) -> Param | None:
         """The parameter, or None when the autopilot does not answer (no such parameter)."""

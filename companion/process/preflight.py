@@ -49,7 +49,6 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
@@ -57,6 +56,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig, planned_rates
 from mavlink_bridge.budget import frame_bytes
+from mavlink_bridge.connection import MavMessage
 from mavlink_bridge.params import ParamClient, ParamError, ParamValue
 from mavlink_bridge.profiles import SetpointProfile
 from vehicle.model import RobotParams
@@ -67,6 +67,8 @@ COM_OBL_ACT_LOCKDOWN = 4  # 1.13
 COM_OBL_RC_ACT_TERMINATE = 6  # ≥ 1.14
 COM_OBL_RC_ACT_DISARM = 7  # ≥ 1.14
 MAV_CONFIG_ETHERNET = 1000
+VERSION_RESEND_S = 0.5
+"""How often :func:`read_version` asks for AUTOPILOT_VERSION again, s (the link's command clock)."""
 
 #: PX4's rate-loop parameters: (min, max, default) from PX4's parameter metadata
 #: (``mc_rate_control_params.c``; identical in 1.13.3, 1.14.3 and 1.15.2). None = unbounded.
@@ -395,32 +397,34 @@ def evaluate(
 
 
 def read_version(link: AutopilotLink, timeout_s: float = 3.0) -> tuple[int, int, int] | None:
-    """Ask for AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE) and decode its flight_sw_version."""
+    """Ask for AUTOPILOT_VERSION (MAV_CMD_REQUEST_MESSAGE, every 0.5 s for ``timeout_s`` on the
+    link's command clock: the autopilot's time in lockstep) and decode its flight_sw_version."""
     t = link.target
-    deadline = time.monotonic() + timeout_s
-    next_send = 0.0
-    while time.monotonic() < deadline:
-        if time.monotonic() >= next_send:
-            link.connection.send(
-                link.connection.mav.command_long_encode(
-                    t.sysid,
-                    t.compid,
-                    mavlink.MAV_CMD_REQUEST_MESSAGE,
-                    0,
-                    float(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                    0,
-                )
+
+    def version(msg: MavMessage) -> tuple[int, int, int] | None:
+        if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return version_of(int(msg.flight_sw_version))
+        return None
+
+    for _ in range(max(1, math.ceil(timeout_s / VERSION_RESEND_S))):
+        link.connection.send(
+            link.connection.mav.command_long_encode(
+                t.sysid,
+                t.compid,
+                mavlink.MAV_CMD_REQUEST_MESSAGE,
+                0,
+                float(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
+                0,
+                0,
+                0,
+                0,
+                0,
+                0,
             )
-            next_send = time.monotonic() + 0.5
-        for msg in link.service():
-            if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                return version_of(int(msg.flight_sw_version))
-        link.connection.wait_readable(0.02)
+        )
+        found = link.wait_for(version, VERSION_RESEND_S)
+        if found is not None:
+            return found
     return None
 
 

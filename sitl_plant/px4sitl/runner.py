@@ -316,9 +316,13 @@ OPERATOR_RX_IDS = frozenset(
 )
 
 
-def gcs_link(px4: Px4Sitl, rx_ids: frozenset[int] | None = None) -> AutopilotLink:
+def gcs_link(
+    px4: Px4Sitl, rx_ids: frozenset[int] | None = None, on_autopilot_time: bool = False
+) -> AutopilotLink:
     """An operator's MAVLink link to PX4's GCS port (PX4 answers the address it hears from).
-    ``rx_ids`` (e.g. :data:`OPERATOR_RX_IDS`): read only those messages of PX4's GCS streams."""
+    ``rx_ids`` (e.g. :data:`OPERATOR_RX_IDS`): read only those messages of PX4's GCS streams.
+    ``on_autopilot_time``: the link's command, parameter and wait windows on PX4's clock
+    (:meth:`AutopilotLink.command_time`), for a PX4 in lockstep with a simulator."""
     return AutopilotLink(
         AutopilotLinkConfig(
             link=f"udpout://127.0.0.1:{px4.ports.gcs_px4}",
@@ -326,5 +330,6 @@ def gcs_link(px4: Px4Sitl, rx_ids: frozenset[int] | None = None) -> AutopilotLin
             own_compid=GCS_COMPID,
             autopilot_sysid=px4.ports.mav_sys_id,
             rx_ids=rx_ids,
+            on_autopilot_time=on_autopilot_time,
         )
     )

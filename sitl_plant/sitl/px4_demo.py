@@ -383,7 +383,10 @@ def run_px4_demo(args: argparse.Namespace) -> dict[str, Any]:
         if ready is None:
             raise RuntimeError(f"the simulator did not start; see {out / 'sim.log'}")
         px4.start()
-        gcs = gcs_link(px4, OPERATOR_RX_IDS)  # PX4's other GCS streams are skipped unread
+        # PX4's other GCS streams are skipped unread. PX4 runs on the simulator's clock: the
+        # operator's parameter reads and waits run on PX4's (a loaded machine slows it), and a
+        # name PX4 lacks costs its 1.5 s of PX4's time, not of the wall clock.
+        gcs = gcs_link(px4, OPERATOR_RX_IDS, on_autopilot_time=True)
         if not gcs.wait_heartbeat(60.0):
             raise RuntimeError(f"no HEARTBEAT from PX4 on UDP {px4.ports.gcs_px4}; see {px4.log_path}")
         client = ParamClient(gcs)

@@ -21,7 +21,8 @@ M = mavlink
 
 
 class ScriptedAutopilot:
-    """The parts of ``AutopilotLink`` the parameter client and ``preflight.main`` use."""
+    """The parts of ``AutopilotLink`` the parameter client and ``preflight.main`` use (the
+    windows on the link's clock are ``tests/mavlink_bridge/test_command_clock.py``'s)."""
 
     def __init__(self, params: dict[str, tuple[float | int, int]], version: tuple[int, int, int]) -> None:
         self.params = dict(params)
@@ -66,6 +67,14 @@ class ScriptedAutopilot:
     def service(self) -> list[Any]:
         out, self._pending = self._pending, []
         return out
+
+    def wait_for(self, match: Any, timeout_s: float) -> Any:
+        """``AutopilotLink.wait_for`` for a peer that answers at once or never."""
+        for msg in self.service():
+            found = match(msg)
+            if found is not None:
+                return found
+        return None
 
     def wait_heartbeat(self, timeout_s: float = 5.0) -> bool:
         return True
