@@ -172,8 +172,9 @@ class Px4Sitl:
     """A running PX4 SITL instance (a context manager: started on enter, stopped on exit).
 
     ``model``: ``sihsim_quadx`` (PX4's SIH physics, ≥ 1.14) or ``none_iris`` (external simulator
-    on TCP 4560 + instance; on 1.13 the model is ``iris``, always external). ``params`` are
-    ``PX4_PARAM_<NAME>`` environment overrides applied at boot (as PX4's rcS reads them).
+    on TCP 4560 + instance; on 1.13 the model is ``iris``, always external). Parameters are
+    set over MAVLink once it runs (``mavlink_bridge.params.ParamClient``): the builds' start-up
+    scripts (``etc/init.d-posix/rcS``, 1.13.3 to 1.15.2) read no parameter from the environment.
     """
 
     def __init__(
@@ -182,14 +183,12 @@ class Px4Sitl:
         workdir: Path,
         model: str = "sihsim_quadx",
         instance: int = 0,
-        params: Mapping[str, float | int] | None = None,
         env: Mapping[str, str] | None = None,
         fresh_params: bool = True,
     ) -> None:
         if model.startswith("sihsim") and not build.has_sih:
             raise Px4SitlError(f"PX4 {build.version} has no SIH in SITL: use an external simulator model")
         self.build, self.workdir, self.model, self.ports = build, Path(workdir), model, Px4Ports(instance)
-        self.params = dict(params or {})
         self.extra_env = dict(env or {})
         self.fresh_params = fresh_params
         self.process: subprocess.Popen[bytes] | None = None
@@ -212,8 +211,6 @@ class Px4Sitl:
         env["HEADLESS"] = "1"
         external = not self.model.startswith("sihsim")
         env["PX4_SIMULATOR"] = "none" if external else "sihsim"
-        for name, value in self.params.items():
-            env[f"PX4_PARAM_{name}"] = str(value)
         if self.build.version_tuple < (1, 14, 0):
             env["PX4_SIM_MODEL"] = self.model.removeprefix("none_")
             argv = [

@@ -14,6 +14,8 @@ from mavlink_bridge.autopilot import ONBOARD_COMPUTER_COMPID, AutopilotLink, Aut
 from mavlink_bridge.connection import MavConnection, SourceFilter
 from mavlink_bridge.params import REAL32, ParamClient, param_name
 
+VERSION_ID = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+
 
 class _SlowAutopilot:
     """A PX4-like peer on an injected wall clock: every read advances the wall clock by 10 ms
@@ -50,9 +52,9 @@ class _SlowAutopilot:
             if msg.get_type() == "COMMAND_LONG":
                 if msg.command == M.MAV_CMD_COMPONENT_ARM_DISARM and msg.param1 == 0.0:
                     self.armed = False
-                if msg.command == M.MAV_CMD_REQUEST_MESSAGE and msg.param1 == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-                    version = (1 << 24) | (15 << 16) | (2 << 8) | 0xFF
-                    frame = px4.autopilot_version_encode(0, version, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+                if msg.command == M.MAV_CMD_REQUEST_MESSAGE and msg.param1 == VERSION_ID:
+                    version = (1 << 24) | (15 << 16) | (2 << 8) | 0xFF  # 1.15.2
+                    frame = px4.autopilot_version_encode(0, version, 0, 0, 0, *[[0] * 8] * 3, 0, 0, 0)
                     self._answers.append((due, frame.pack(px4)))
                 self._acks.append(msg.command)
             elif msg.get_type() == "PARAM_REQUEST_READ":
