@@ -265,7 +265,7 @@ class RunSettings:
     dead_peer_timeout_s: float = setting(
         10.0,
         "with control.clock = autopilot: no message at all for this long (wall clock) is a dead peer, "
-        "and a command's wait ends once the autopilot's time has stood still this long",
+        "and a command's or parameter read's wait ends once the autopilot's time has stood still this long",
         "s",
         0.5,
         3600.0,
