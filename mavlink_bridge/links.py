@@ -136,7 +136,10 @@ class UdpTransport:
         self, bind: tuple[str, int], remote: tuple[str, int] | None = None, follow_sender: bool = True
     ) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # No SO_REUSEADDR (pymavlink's mavutil sets it): on Linux it lets two UDP sockets hold one
+        # port, the last bound taking the unicast datagrams, and bind(port 0) then hands out
+        # ports other such sockets hold. The socket owns its port; a port in use is refused
+        # (EADDRINUSE) instead of silently taking another link's traffic.
         # The kernel's default receive buffer (212,992 bytes on Linux) holds about half a
         # second of an autopilot's streams; a process kept from its core that long loses
         # datagrams. Ask for UDP_RECEIVE_BUFFER_BYTES (the kernel caps it at rmem_max).

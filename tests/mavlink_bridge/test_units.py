@@ -1,5 +1,6 @@
 """Pure parts of mavlink_bridge and the stand-in: link strings, modes, budget, encoders, parser."""
 
+import errno
 import math
 import os
 import socket
@@ -132,6 +133,25 @@ def _udp_pair():
     rx = UdpTransport(("127.0.0.1", 0))
     tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     return rx, tx, rx.local_address
+
+
+def test_a_udp_link_owns_its_port():
+    """A second link on a port in use is refused, and a link on port 0 never gets a port
+    another holds: with SO_REUSEADDR Linux lets both bind, the later one takes the unicast
+    datagrams (a companion started twice, or a test's stand-in beside another's, silently
+    lost its traffic), and bind(0) hands out ports in use (dozens among 2,000 sockets)."""
+    first = UdpTransport(("127.0.0.1", 0))
+    links: list[UdpTransport] = []
+    try:
+        with pytest.raises(OSError) as refused:
+            UdpTransport(first.local_address)
+        assert refused.value.errno == errno.EADDRINUSE
+        links = [UdpTransport(("127.0.0.1", 0)) for _ in range(500)]
+        ports = [first.local_address[1]] + [t.local_address[1] for t in links]
+        assert len(set(ports)) == len(ports)
+    finally:
+        for t in [first, *links]:
+            t.close()
 
 
 def test_connection_counts_bad_input_by_reason_and_filters_source():
