@@ -406,7 +406,7 @@ def read_version(link: AutopilotLink, timeout_s: float = 3.0) -> tuple[int, int,
             return version_of(int(msg.flight_sw_version))
         return None
 
-    for _ in range(max(1, math.ceil(timeout_s / VERSION_RESEND_S))):
+    for i in range(max(1, math.ceil(timeout_s / VERSION_RESEND_S))):
         link.connection.send(
             link.connection.mav.command_long_encode(
                 t.sysid,
@@ -422,7 +422,7 @@ def read_version(link: AutopilotLink, timeout_s: float = 3.0) -> tuple[int, int,
                 0,
             )
         )
-        found = link.wait_for(version, VERSION_RESEND_S)
+        found = link.wait_for(version, min(VERSION_RESEND_S, timeout_s - i * VERSION_RESEND_S))
         if found is not None:
             return found
     return None
