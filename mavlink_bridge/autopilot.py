@@ -190,7 +190,8 @@ class AutopilotLink:
         self._ap_advanced_wall_s = self._t0
         """The link's clock when the autopilot's time last advanced."""
         self._next_heartbeat_s = -math.inf
-        self._next_keepalive_s = -math.inf
+        self._next_keepalive_us: int | None = None
+        self._keepalive_from_us = 0
         self.state: AutopilotState | None = None
         self.latest: dict[str, MavMessage] = {}
         self.guard = TelemetryGuard()
@@ -480,13 +481,29 @@ class AutopilotLink:
         self.setpoints.sent += 1
         return True
 
+    def restart_keepalive(self) -> None:
+        """Send the offboard keep-alive (actuator-set) with the next set-point and run its
+        schedule from there. The companion calls it as its mission begins: in lockstep SITL the
+        plant's physics starts with the mission's first command, so the keep-alives then fall
+        on the same instants of the mission in every run, however long the start-up took."""
+        self._next_keepalive_us = None
+
     def _maybe_send_keepalive(self, elapsed_s: float) -> None:
-        """Send the keep-alive when ``elapsed_s`` (s, on the schedule's clock) reaches its time;
-        a clock that went back (an autopilot reboot) restarts the schedule."""
-        period_s = 1.0 / self.config.offboard_keepalive_hz
-        if elapsed_s < self._next_keepalive_s and self._next_keepalive_s - elapsed_s <= period_s:
-            return
-        self._next_keepalive_s = elapsed_s + period_s
+        """Send the keep-alive when ``elapsed_s`` (s, on the schedule's clock) reaches its time:
+        with the first set-point (or the first after :meth:`restart_keepalive`), then at each
+        whole period after it (µs, so periods of the autopilot's millisecond time are exact).
+        A clock that went back (an autopilot reboot) restarts the schedule."""
+        period_us = round(1e6 / self.config.offboard_keepalive_hz)
+        t_us = round(elapsed_s * 1e6)
+        due_us = self._next_keepalive_us
+        if due_us is not None and t_us < due_us:
+            if due_us - t_us <= period_us:
+                return
+            due_us = None  # the clock went back
+        if due_us is None:
+            self._keepalive_from_us = t_us
+        k = (t_us - self._keepalive_from_us) // period_us + 1
+        self._next_keepalive_us = self._keepalive_from_us + k * period_us
         self.connection.send(
             encode_rates(
                 self.connection.mav, self.target, int(elapsed_s * 1000), RateSetpoint(0.0, 0.0, 0.0, 0.0)

@@ -111,6 +111,7 @@ class Autopilot(Protocol):
     def reset_rate_measurement(self) -> None: ...
     def measured_rate_hz(self, msg_id: int) -> float: ...
     def send_setpoint(self, setpoint: Setpoint) -> bool: ...
+    def restart_keepalive(self) -> None: ...
     def request_mode(self, mode: Px4Mode) -> CommandRequest: ...
     def request_arm(self) -> CommandRequest: ...
     def disarm(self, force: bool = False) -> CommandOutcome: ...
@@ -714,6 +715,7 @@ class CompanionApp:
     _offboard_acked_s = -math.inf
 
     def _start_mission(self, att: AttitudeSample, vs: VehicleState) -> None:
+        assert self.link is not None
         if self.mission is None:
             self.mission = build_mission(self.settings.mission, vs)
             # The spin-up: the mission's time runs from −spinup_s, holding the start pose
@@ -725,6 +727,7 @@ class CompanionApp:
             self.stats.mission_start_autopilot_s = self._mission_t0
         self.controller = flight_controller(self.settings)
         self._await_reentry = False
+        self.link.restart_keepalive()  # with the mission's first set-point (lockstep: same instants)
         self._next_status_s = max(att.time_s - (self._mission_t0 or 0.0), 0.0)  # none in the spin-up
         self._transition(State.MISSION, f"{self.mission.name} for {self.mission.duration_s:g} s")
 

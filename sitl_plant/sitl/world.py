@@ -110,7 +110,9 @@ TRUTH_COLUMNS = (
     "drive_err_r",
 )
 """Truth-log columns. ``cmd_*`` are the commands the plant applies (rad/s). ``sp_age_s``: the
-stand-in time since the last accepted setpoint (s; nan before the first). ``faults``: bitmask
+stand-in time since the last accepted setpoint (s; nan before the first; to the ns, as both
+times are on the world's step grid and the float noise of their difference would depend on how
+far the clock had run before the mission, which varies between runs). ``faults``: bitmask
 of the active injected faults (``sitl_plant.sitl.faults.FAULT_BITS``). ``drive_cl_*``: 1 while that
 emulated drive is in closed loop; ``drive_err_*``: its active axis-error bits."""
 
@@ -410,7 +412,7 @@ class SitlWorld:
                     float(bool(req and req.armed)),
                     float(bool(req and req.mode == OFFBOARD)),
                     float(bool(req and req.failsafe_active)),
-                    self.t_s - last_sp if last_sp is not None else math.nan,
+                    round(self.t_s - last_sp, 9) if last_sp is not None else math.nan,
                     float(self.faults.active_mask),
                     *drv,
                 ]

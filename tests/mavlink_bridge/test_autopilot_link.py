@@ -356,3 +356,35 @@ def test_actuator_set_keepalive_runs_on_the_configured_clock(on_autopilot_time):
     link.autopilot_time_s = 0.5
     link.send_setpoint(RotorSetpoint((0.1, 0.1, 0.1, 0.1)))
     assert link.setpoints.keepalives_sent == (11 if on_autopilot_time else 1)
+
+
+def test_actuator_set_keepalive_restarts_with_the_mission_so_it_falls_on_the_same_mission_instants():
+    """Two lockstep runs of one mission: the companion began streaming at different autopilot
+    times (its start-up and the operator's steps run on the wall clock), irregularly at first,
+    and its mission (with which the plant's physics starts) began at 12.0 s in one and 13.376 s
+    in the other. From the mission's first set-point on, the keep-alives go out at the same
+    instants of the mission (every 0.1 s from its start), so PX4's offboard set-point age is
+    the same in both runs."""
+
+    def keepalive_mission_times(first_sends_s: list[float], mission_s: float) -> list[float]:
+        conn = _SentLog()
+        config = AutopilotLinkConfig(
+            link="udpin://127.0.0.1:0", profile=SetpointProfile.ACTUATOR_SET, on_autopilot_time=True
+        )
+        link = AutopilotLink(config, connection=conn, clock=lambda: 100.0)  # type: ignore[arg-type]
+        sent_at = []
+        stream = [*first_sends_s, *(mission_s - 0.5 + 0.004 * k for k in range(125))]
+        mission = [mission_s + 0.004 * k for k in range(500)]
+        for k, t in enumerate([*stream, *mission]):
+            if k == len(stream):
+                link.restart_keepalive()
+            link.autopilot_time_s = t
+            before = link.setpoints.keepalives_sent
+            link.send_setpoint(RotorSetpoint((0.1, 0.1, 0.1, 0.1)))
+            if link.setpoints.keepalives_sent > before and t >= mission_s:
+                sent_at.append(round(t - mission_s, 6))
+        return sent_at
+
+    a = keepalive_mission_times([11.137, 11.254, 11.302], 12.0)
+    b = keepalive_mission_times([12.702, 12.859, 12.86], 13.376)
+    assert a == b == [round(0.1 * k, 6) for k in range(20)]

@@ -126,6 +126,11 @@ class FakeAutopilot:
         return self.attitude_rate_hz
 
     # --- commands ----------------------------------------------------------------------------
+    keepalive_restarts: int = 0
+
+    def restart_keepalive(self) -> None:
+        self.keepalive_restarts += 1
+
     def send_setpoint(self, setpoint: RotorSetpoint | RateSetpoint) -> bool:
         self.setpoints.append((self.t_ap, f"{'armed' if self.armed else 'disarmed'} {self.mode}", setpoint))
         self.last_setpoint_ap = self.t_ap

@@ -119,8 +119,11 @@ def test_link_loss_sends_nothing_then_hold_before_idle_and_waits_for_the_operato
     assert r.link.mode == HOLD and r.app.state is State.STREAMING and r.link.armed
     assert "offboard" not in " ".join(s for _t, s, _sp in r.link.setpoints[n_before:]).lower()
     r.link.operator_enters_offboard()  # the explicit re-entry
+    assert r.link.keepalive_restarts == 1
     r.run_until(in_mission)
     assert r.app.stats.stale_events == 1
+    # each mission entry restarts the offboard keep-alive's schedule with its first set-point
+    assert r.link.keepalive_restarts == 2
 
 
 def test_autopilot_clock_ignores_a_wall_clock_stall_but_not_an_autopilot_time_gap(rig_factory):

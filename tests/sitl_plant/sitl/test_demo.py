@@ -76,13 +76,16 @@ def _busy(n: int) -> list[subprocess.Popen]:
 
 
 def test_same_seed_gives_the_same_truth_log_idle_and_with_both_cores_busy(tmp_path):
-    """Over the mission (after it the processes stop on the wall clock, so the tail varies).
-    The physics starts with the companion's first mission command, also when the companion
-    was one instant behind the plant at the epoch (``epoch_catch_ups``)."""
-    a = run_demo(demo_args(tmp_path / "a", duration=6.0, seed=3))
+    """Over the mission (after it the processes stop on the wall clock, so the tail varies),
+    every column, in the profile ``sitl-demo`` flies by default (actuator-set, with its
+    offboard keep-alive on the autopilot's time: the stand-in's set-point age ``sp_age_s``
+    is the same too). The physics starts with the companion's first mission command, also
+    when the companion was one instant behind the plant at the epoch (``epoch_catch_ups``)."""
+    kw = dict(duration=6.0, seed=3, profile="actuator-set", px4_version="1.15.2")
+    a = run_demo(demo_args(tmp_path / "a", **kw))
     spinners = _busy(2)
     try:
-        b = run_demo(demo_args(tmp_path / "b", duration=6.0, seed=3))
+        b = run_demo(demo_args(tmp_path / "b", **kw))
     finally:
         for p in spinners:
             p.kill()
@@ -100,7 +103,7 @@ def test_same_seed_gives_the_same_truth_log_idle_and_with_both_cores_busy(tmp_pa
     )
     assert len(rows_a) == 1500
     assert rows_a == rows_b
-    run_demo(demo_args(tmp_path / "c", duration=6.0, seed=4))
+    run_demo(demo_args(tmp_path / "c", **{**kw, "seed": 4}))
     assert mission_rows(tmp_path / "c" / "truth.csv") != rows_a  # the seed matters
 
 
