@@ -12,11 +12,17 @@
 The two alternate (offline, lockstep, offline, ...) so both see the same machine load, which
 is recorded beside each run (1-minute load average before and after). ratio = lockstep
 speed / offline speed (median of each); the goal is ≥ 1/3.
+
+Beside it, from CPU time per 4 ms control period (``cpu_bounds``): ``cpu_ratio`` = (plant +
+companion) / offline, and ``plant_only_bound`` = offline / plant, the ratio this plant would
+give with a free companion and free hops (a period cannot take less than the plant's own
+work, which the companion's answer gates).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import tempfile
 import time
@@ -76,6 +82,18 @@ def lockstep_speed(duration_s: float, can: str, out: Path) -> dict[str, Any]:
     }
 
 
+def cpu_bounds(offline_us: float, plant_us: float | None, companion_us: float | None) -> dict[str, float]:
+    """``cpu_ratio`` (plant + companion CPU per period over the offline loop's) and
+    ``plant_only_bound`` (offline over plant CPU per period: the speed ratio with a companion
+    and hops that cost nothing); NaN where a process reported no CPU figure."""
+    if not plant_us or companion_us is None or not offline_us:
+        return {"cpu_ratio": math.nan, "plant_only_bound": math.nan}
+    return {
+        "cpu_ratio": (plant_us + companion_us) / offline_us,
+        "plant_only_bound": offline_us / plant_us,
+    }
+
+
 def run(quick: bool = False, can: str = "hub") -> list[Result]:
     duration = 10.0 if quick else 30.0
     repeats = 2 if quick else 3
@@ -92,11 +110,14 @@ def run(quick: bool = False, can: str = "hub") -> list[Result]:
                 "offline_x": off[-1],
                 "offline_cpu_per_period_us": cpu_us,
                 **d,
+                **cpu_bounds(cpu_us, d["plant_cpu_per_period_us"], d["companion_cpu_per_cycle_us"]),
                 "load_1min_before": load0,
                 "load_1min_after": os.getloadavg()[0],
             }
         )
     lo, of = median(lock), median(off)
+    bounds = [r["plant_only_bound"] for r in runs if math.isfinite(r["plant_only_bound"])]
+    bound = median(bounds) if bounds else math.nan
     return [
         Result(
             "lockstep_vs_offline",
@@ -106,9 +127,16 @@ def run(quick: bool = False, can: str = "hub") -> list[Result]:
             peer=f"offline loop, same plant and laws ({of:.1f}x real time)",
             peer_value=None,
             note=f"lockstep SITL {lo:.2f}x real time vs offline {of:.1f}x, {duration:g} s circle, "
-            f"median of {repeats} alternating runs, CAN {can}",
+            f"median of {repeats} alternating runs, CAN {can}; with a free companion and free "
+            f"hops this plant's CPU per period would allow {bound:.2f}",
             higher_is_better=True,
-            details={"lockstep_x": lo, "offline_x": of, "runs": runs, "logs": str(tmp)},
+            details={
+                "lockstep_x": lo,
+                "offline_x": of,
+                "plant_only_bound": bound,
+                "runs": runs,
+                "logs": str(tmp),
+            },
         )
     ]
 
