@@ -229,6 +229,11 @@ class Px4StandIn:
         return self.state.failsafe
 
     @property
+    def flying_offboard(self) -> bool:
+        """Armed in OFFBOARD, no failsafe: the companion's set-points drive the outputs."""
+        return self.state.armed and self._offboard_active()
+
+    @property
     def actuator_request(self) -> ActuatorRequest:
         return self._request
 
@@ -481,6 +486,7 @@ class Px4StandIn:
             self._ack(ep, msg, command, M.MAV_RESULT_FAILED)
             return
         self.counters.commands_received += 1
+        flying = self.flying_offboard
         followups: list[int] = []
         result: int | None
         if command == M.MAV_CMD_COMPONENT_ARM_DISARM:
@@ -525,6 +531,8 @@ class Px4StandIn:
             result = self._cmd_set_actuator(p)
         else:
             result = M.MAV_RESULT_UNSUPPORTED
+        if flying and self.state.armed and not self.flying_offboard:
+            self.counters.offboard_exits_commanded += 1
         if result is not None:
             self._ack(ep, msg, command, result)
         for msg_id in followups:

@@ -68,6 +68,7 @@ class StandInCounters:
     telemetry_non_finite: int = 0  # steps whose telemetry was not finite: streams skipped
     failsafes: int = 0
     disarm_commands: int = 0  # COMPONENT_ARM_DISARM with param1 = 0 (any source; also counted above)
+    offboard_exits_commanded: int = 0  # commands that took it from armed OFFBOARD to another mode, armed
 
     def messages_accounted(self) -> int:
         """Messages the handlers disposed of, each counted exactly once by outcome.

@@ -152,7 +152,8 @@ class WorldCounters:
 
     physics_steps: int = 0
     lockstep_waits: int = 0
-    waits_ended_disarmed: int = 0
+    waits_ended_by_command: int = 0
+    """Lockstep waits ended because a command took the vehicle out of armed OFFBOARD."""
     lockstep_timeouts_mavlink: int = 0
     """Lockstep waits ended by ``peer_timeout_s`` on the MAVLink setpoint (peer declared dead)."""
     lockstep_timeouts_can: int = 0
@@ -238,10 +239,13 @@ class SitlWorld:
         self._can_engaged = False
         self._can_after_wait: list[int] | None = None
         self._can_at_last_instant: list[int] | None = None
-        self._disarmed_wait = False
-        """The last lockstep wait ended because the autopilot was disarmed: pace in real time."""
+        self._ended_wait = False
+        """The last lockstep wait ended because a command took the vehicle out of armed
+        OFFBOARD: pace in real time."""
         self._disarm_commands_armed = 0
         """The stand-in's disarm-command count when it was last seen armed."""
+        self._exits_when_flying = 0
+        """The stand-in's ``offboard_exits_commanded`` when it was last seen armed in OFFBOARD."""
         self.stop_requested = False
         self._att_step: int | None = None
         self._answer_pending = [False, False]
@@ -453,9 +457,11 @@ class SitlWorld:
         t0 = time.monotonic()
         deadline = t0 + self.config.peer_timeout_s
         self.counters.lockstep_waits += 1
-        self._disarmed_wait = False
+        self._ended_wait = False
         if self.standin.armed:
             self._disarm_commands_armed = self.standin.counters.disarm_commands
+        if self.standin.flying_offboard:
+            self._exits_when_flying = self.standin.counters.offboard_exits_commanded
         t_mav = None
         gone = False
         while True:
@@ -474,18 +480,18 @@ class SitlWorld:
             now = time.monotonic()
             if self.stop_requested:
                 break
-            if (
-                self.epoch_s is not None
-                and not self.standin.armed
-                and self.standin.counters.disarm_commands > self._disarm_commands_armed
-            ):
-                # Disarmed by a command since the vehicle was last armed (the companion's safe
-                # stop): a companion waiting for the HEARTBEAT that confirms it sends no setpoint,
-                # so waiting would only stall the autopilot's clock. The world then paces in real
-                # time (``pace``), as with nothing to wait for. Disarmed by a loss action instead,
-                # the companion keeps answering every ATTITUDE and the world stays in lockstep.
-                self.counters.waits_ended_disarmed += 1
-                self._disarmed_wait = True
+            if self.epoch_s is not None and self._out_by_command():
+                # A command took the vehicle out of the companion's hands: disarmed since it was
+                # last armed, or armed in another mode since it last flew in OFFBOARD (the
+                # companion's safe stop: disarm, or HOLD in the rates profile; or the operator's).
+                # A companion waiting for the HEARTBEAT that confirms its command answers no
+                # ATTITUDE, so waiting would only stall the autopilot's clock. The world then
+                # paces in real time (``pace``), as with nothing to wait for, until the vehicle
+                # is armed (disarmed) or flies in OFFBOARD (HOLD) again. Taken out by a loss
+                # action instead (a failsafe), the companion keeps answering every ATTITUDE and
+                # the world stays in lockstep.
+                self.counters.waits_ended_by_command += 1
+                self._ended_wait = True
                 break
             if (need_can or self._can_engaged) and self._can_peer_gone():
                 # The hub saw the companion hang up: it is gone, wait for neither channel
@@ -511,8 +517,10 @@ class SitlWorld:
                 # here the setpoint (sent before them) is too, so one wake-up serves both.
                 assert self.drives is not None
                 self.drives.receive(t, wait_s=wait)  # sleeps on the bus until a frame comes
-                if not mav_ok:
-                    self.standin.drain()  # same instant; the receive after the wait runs the rest
+                # Same instant; the receive after the wait runs the rest. Also once the set-point
+                # is in: a command that came with it (the companion's disarm in its safe stop)
+                # is handled now, so a stop that sends no more wheel commands ends this wait.
+                self.standin.drain()
             elif need_mav and not mav_ok:
                 if self._can_engaged and self.drives is not None:
                     # The hub sees a peer hang up only when it reads from it: read what is
@@ -543,6 +551,15 @@ class SitlWorld:
                 all(a > b for a, b in zip(counts, can_before, strict=True)) or self._can_engaged
             )
             self._can_after_wait = counts
+
+    def _out_by_command(self) -> bool:
+        """Disarmed by a command since last seen armed, or commanded out of OFFBOARD (still
+        armed) since last seen flying in it (see :meth:`_lockstep_wait`)."""
+        assert self.standin is not None
+        c = self.standin.counters
+        if not self.standin.armed:
+            return c.disarm_commands > self._disarm_commands_armed
+        return not self.standin.flying_offboard and c.offboard_exits_commanded > self._exits_when_flying
 
     def _behind_at_epoch(self, before_wait: ActuatorRequest) -> bool:
         """At the physics epoch: did the wait take the companion's answer to the previous
@@ -598,7 +615,7 @@ class SitlWorld:
         now = time.monotonic()
         if self._wall0 is None:
             self._wall0 = now - self.t_s
-        waiting = (self._mav_engaged or self._can_engaged) and not self._disarmed_wait
+        waiting = (self._mav_engaged or self._can_engaged) and not self._ended_wait
         if self.config.lockstep and waiting and not self.faults.silenced:
             self._wall0 = now - self.t_s  # re-anchor: never sprint to catch up later
             return

@@ -8,11 +8,13 @@ import os
 import threading
 import time
 
+import pytest
+
 from can_paddles.bus import open_bus
 from can_paddles.protocol import CanSimpleCodec, SetInputVel
 from mavlink_bridge.autopilot import AutopilotLink, AutopilotLinkConfig
 from mavlink_bridge.profiles import RateSetpoint, SetpointProfile
-from mavlink_bridge.px4_modes import OFFBOARD
+from mavlink_bridge.px4_modes import HOLD, OFFBOARD
 from sitl_plant.odrive.emulated import EmulatedDrivePair
 from sitl_plant.px4 import Px4StandIn, Px4StandInConfig, UdpEndpointConfig
 from sitl_plant.sitl.procs import free_udp_port
@@ -146,3 +148,106 @@ def test_deferred_truth_rows_are_the_same_text_and_all_on_disk_at_close(tmp_path
     text = (tmp_path / "later.csv").read_text()
     assert text == (tmp_path / "now.csv").read_text()
     assert len(text.splitlines()) == 1 + len(rows)
+
+
+class StoppingCompanion(threading.Thread):
+    """Flies ``cycles`` answers in OFFBOARD (as :class:`ScriptedCompanion`), then stops as the
+    companion's safe stop does: its wheels to 0 before the last set-point of that answer, so the
+    world takes them at the same instant and no wheel command follows; then, at the next
+    ATTITUDE, ``stop`` = "disarm": a last set-point and, once the stand-in has taken it
+    (``setpoints_taken``: the ordering that let the disarm wait unread behind the wheel wait),
+    the disarm; "hold": HOLD (the rates profile's stop the operator may choose). Either waits
+    for PX4's HEARTBEAT to confirm it on the autopilot's time, as the companion does in lockstep."""
+
+    def __init__(self, port: int, hub: str, stop: str, setpoints_taken) -> None:
+        super().__init__(daemon=True)
+        self.port, self.hub, self.stop, self.setpoints_taken = port, hub, stop, setpoints_taken
+        self.cycles = 60
+        self.outcome = None
+        self.error: str | None = None
+
+    def run(self) -> None:
+        link = AutopilotLink(
+            AutopilotLinkConfig(
+                link=f"udpin://127.0.0.1:{self.port}",
+                own_compid=191,
+                profile=SetpointProfile.RATES,
+                on_autopilot_time=True,
+            )
+        )
+        bus = open_bus(f"unixcan:{self.hub}")
+        codec = CanSimpleCodec()
+        try:
+            if not link.wait_heartbeat(30.0):
+                self.error = "no heartbeat"
+                return
+            link.request_streams()
+            deadline = time.monotonic() + 60.0  # a dead-plant guard, not a behaviour timer
+            arm = mode = None
+            answered = 0
+            while answered < self.cycles and time.monotonic() < deadline:
+                link.connection.wait_readable(0.01)
+                link.service()
+                if answered >= 10 and (mode is None or (mode.done and not mode.accepted)):
+                    mode = link.request_mode(OFFBOARD)
+                if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
+                    arm = link.request_arm()
+                for _ in link.fresh_attitude[-1:]:
+                    ScriptedCompanion._wheels(bus, codec, 0.01)
+                    if answered == self.cycles - 1:
+                        ScriptedCompanion._wheels(bus, codec, 0.0)  # the stop's wheels, in this answer
+                    # each answer differs (the world tells a late answer at the epoch by it)
+                    link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * answered))
+                    answered += 1
+            link.fresh_attitude = []  # the next ATTITUDE, not the one just answered
+            while not link.fresh_attitude and time.monotonic() < deadline:
+                link.connection.wait_readable(0.01)
+                link.service()
+            if self.stop == "disarm":
+                taken = self.setpoints_taken()
+                link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.0))
+                while self.setpoints_taken() == taken and time.monotonic() < deadline:
+                    time.sleep(0.001)
+                self.outcome = link.disarm()
+            else:
+                self.outcome = link.set_hold()
+        finally:
+            bus.shutdown()
+            link.close()
+
+
+@pytest.mark.parametrize("stop", ["disarm", "hold"])
+def test_a_safe_stop_that_sends_no_more_wheel_commands_is_confirmed_without_a_peer_timeout(stop):
+    """The companion's safe stop sends its wheels to 0 and then only MAVLink: a disarm after its
+    last set-point, or HOLD. The world waits for each ATTITUDE's wheel commands; it must still
+    handle that command (the disarm came after the set-point it was waiting for) and stop waiting
+    once a command has taken the vehicle out of armed OFFBOARD, so that the autopilot's clock runs
+    and its HEARTBEAT confirms the stop; otherwise the stop waits out the peer timeout."""
+    port, hub = free_udp_port(), f"@cdr-test-world-stop-{os.getpid()}-{time.monotonic_ns()}"
+    standin = Px4StandIn(
+        Px4StandInConfig(onboard_udp=UdpEndpointConfig(0, port), gcs_udp=None, estimator_settle_s=0.0)
+    )
+    drives = EmulatedDrivePair(open_bus(f"unixcan:{hub},listen=true"))
+    world = SitlWorld(WorldConfig(lockstep=True, io_every_steps=4, peer_timeout_s=30.0), standin, drives)
+    companion = StoppingCompanion(port, hub, stop, lambda: standin.counters.setpoints_received)
+    companion.start()
+    t0 = time.monotonic()
+    try:
+        while companion.is_alive():
+            world.step()
+            world.pace()
+            assert time.monotonic() - t0 < 120.0, "the world stalled"
+    finally:
+        world.close()
+        standin.close()
+        drives.bus.shutdown()
+    c = world.counters
+    assert companion.error is None and companion.outcome is not None
+    assert world.physics_running  # the stop came in flight
+    assert companion.outcome.ok, companion.outcome  # acked and confirmed by the HEARTBEAT
+    assert c.lockstep_timeouts_mavlink == 0 and c.lockstep_timeouts_can == 0
+    assert c.waits_ended_by_command >= 1
+    if stop == "disarm":
+        assert not standin.armed
+    else:
+        assert standin.armed and standin.mode == HOLD
