@@ -49,6 +49,7 @@ from typing import IO, Any
 from pymavlink.dialects.v20 import common as mavlink
 
 from mavlink_bridge import fastpath
+from mavlink_bridge.px4_modes import Px4MainMode
 from sitl_plant.physics.disturbance import Disturbance, DisturbanceSpec
 from sitl_plant.physics.dynamics import WaterSurfacePlant, derivative, initial_state, ned_velocity
 from vehicle.geometry import PAPER_TO_PX4_MOTOR
@@ -97,6 +98,17 @@ def is_disarm_command(msg: Any) -> bool:
         msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_LONG
         and msg.command == mavlink.MAV_CMD_COMPONENT_ARM_DISARM
         and msg.param1 == 0.0
+    )
+
+
+def is_offboard_exit_command(msg: Any) -> bool:
+    """MAV_CMD_DO_SET_MODE to a PX4 main mode (param2) other than OFFBOARD: HOLD, the rates
+    profile's safe stop when the operator chose it."""
+    return bool(
+        msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_LONG
+        and msg.command == mavlink.MAV_CMD_DO_SET_MODE
+        and math.isfinite(msg.param2)
+        and int(msg.param2) != Px4MainMode.OFFBOARD
     )
 
 
@@ -357,9 +369,11 @@ class CompanionRelay:
         self.attitude_interval_ms: float | None = None
         """The ATTITUDE interval the companion asked PX4 for (SET_MESSAGE_INTERVAL), ms."""
         self.disarm_commands = 0
-        self.disarm_pending = False
-        """The companion commanded a disarm and has sent no setpoint since (its safe stop waits
-        for the HEARTBEAT that confirms it and sends none meanwhile)."""
+        self.offboard_exit_commands = 0
+        """The companion's DO_SET_MODE commands to a mode other than OFFBOARD (HOLD)."""
+        self.stop_pending = False
+        """The companion commanded a disarm or HOLD and has sent no setpoint since (its safe
+        stop waits for the HEARTBEAT that confirms it and sends none meanwhile)."""
         self.px4_custom_mode: int | None = None
         self.px4_armed = False
         self.forwarded = [0, 0]
@@ -405,10 +419,13 @@ class CompanionRelay:
             for msg in self._decoder.decode(data, SETPOINT_IDS):
                 if is_setpoint(msg):
                     self.setpoints += 1
-                    self.disarm_pending = False
+                    self.stop_pending = False
                 elif is_disarm_command(msg):
                     self.disarm_commands += 1
-                    self.disarm_pending = True
+                    self.stop_pending = True
+                elif is_offboard_exit_command(msg):
+                    self.offboard_exit_commands += 1
+                    self.stop_pending = True
                 elif (
                     msg.get_msgId() == mavlink.MAVLINK_MSG_ID_COMMAND_LONG
                     and msg.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
@@ -445,7 +462,7 @@ class HilCounters:
     attitude_waits: int = 0
     attitude_timeouts: int = 0
     companion_timeouts: int = 0
-    waits_ended_disarm: int = 0
+    waits_ended_stop: int = 0
     non_finite_outputs: int = 0
     bad_frames: int = 0
     px4_armed_steps: int = 0
@@ -764,16 +781,17 @@ class HilSimulator:
         covered = r.attitudes
 
         def mav_ok() -> bool:
-            # A disarm command answers too: the companion's safe stop sends no setpoint until
-            # the HEARTBEAT confirms the disarm, and that needs PX4's clock to run (a wait held
-            # it companion_timeout_s, and PX4 acknowledged the disarm after the companion had
-            # given up on it). PX4 is then paced in real time (``_pace``).
-            return r.setpoints > setpoints_before or not self._companion_engaged or r.disarm_pending
+            # A disarm or HOLD command answers too: the companion's safe stop sends no setpoint
+            # until the HEARTBEAT confirms it, and that needs PX4's clock to run (a wait held it
+            # companion_timeout_s: PX4 acknowledged the disarm after the companion had given up
+            # on it, and a HOLD stop took 5 s of wall time). PX4 is then paced in real time
+            # (``_pace``).
+            return r.setpoints > setpoints_before or not self._companion_engaged or r.stop_pending
 
         def can_ok() -> bool:
-            # after its disarm command the companion's safe stop has set the wheels to 0 and the
+            # after its disarm or HOLD command the companion's safe stop has set the wheels to 0 and the
             # drives to IDLE: it sends no wheel command per ATTITUDE until its next setpoint
-            if self.drives is None or not self._can_engaged or r.disarm_pending:
+            if self.drives is None or not self._can_engaged or r.stop_pending:
                 return True
             return all(a > b for a, b in zip(self._can_counts(), can_before, strict=True))
 
@@ -793,8 +811,8 @@ class HilSimulator:
             else:
                 r.wait_readable(min(left, 0.005))
             r.pump()
-        if r.disarm_pending:
-            self.counters.waits_ended_disarm += 1
+        if r.stop_pending:
+            self.counters.waits_ended_stop += 1
         if r.setpoints > setpoints_before:
             self._companion_engaged = True
         if self.drives is not None and all(
@@ -806,9 +824,9 @@ class HilSimulator:
     def _pace(self) -> None:
         """Hold PX4's clock to ``pace_real_time_factor`` × wall time while the companion is heard
         on the relay but not yet answering each ATTITUDE with a setpoint (see ``HilConfig``), or
-        has commanded a disarm and sent no setpoint since."""
+        has commanded a disarm or HOLD and sent no setpoint since."""
         r = self.relay
-        if r is None or r.forwarded[1] == 0 or (r.setpoints > 0 and not r.disarm_pending):
+        if r is None or r.forwarded[1] == 0 or (r.setpoints > 0 and not r.stop_pending):
             self._pace_anchor = None
             return
         t = self.time_usec * 1e-6
@@ -1059,6 +1077,7 @@ def main(argv: list[str] | None = None) -> int:
                 "attitudes": relay.attitudes,
                 "setpoints": relay.setpoints,
                 "disarm_commands": relay.disarm_commands,
+                "offboard_exit_commands": relay.offboard_exit_commands,
                 "paced_steps": sim.paced_steps,
                 "attitude_age_ms": dict(sorted(sim.attitude_age_ms.items())),
                 "attitude_gaps_ms": dict(sorted(relay.attitude_gaps_ms.items())),

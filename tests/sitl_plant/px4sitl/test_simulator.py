@@ -290,7 +290,7 @@ class _FakeRelay:
         self.forwarded = [0, 0]
         self.setpoints = 0
         self.attitudes = 0
-        self.disarm_pending = False
+        self.stop_pending = False
         self.now = 100.0
         self.waits = 0
         self.last_attitude_ms: int | None = None
@@ -310,7 +310,7 @@ class _FakeRelay:
 
     def pump(self) -> None:
         if self.disarm_at is not None and self.now >= self.disarm_at:
-            self.disarm_pending, self.disarm_at = True, None
+            self.stop_pending, self.disarm_at = True, None
         if self.arrival is not None and self.now >= self.arrival[0]:
             ms = self.arrival[1]
             if self.last_attitude_ms is not None:
@@ -422,19 +422,19 @@ def test_a_companion_that_commanded_a_disarm_is_not_waited_for_and_px4_runs_in_r
     relay.attitudes, relay.disarm_at = 2, relay.now + 0.003  # it answers with its disarm
     start = relay.now
     sim._wait_for_companion(1, 100, ())
-    assert relay.now - start < 0.01 and sim.counters.waits_ended_disarm == 1
+    assert relay.now - start < 0.01 and sim.counters.waits_ended_stop == 1
     assert sim.counters.companion_timeouts == 1  # the first wait's only
     assert sim.events == [(sim.time_usec * 1e-6, "companion timeout (setpoint)")]
     relay.attitudes = 3
     waits = relay.waits
     sim._wait_for_companion(2, 100, ())  # and is not waited for while it waits for the HEARTBEAT
-    assert relay.waits == waits and sim.counters.waits_ended_disarm == 2
+    assert relay.waits == waits and sim.counters.waits_ended_stop == 2
     start = relay.now
     for _ in range(6):
         sim._pace()
         sim._step += 1
     assert relay.now - start == pytest.approx(5 * 0.004, abs=1e-9)  # PX4 paced in real time
-    relay.disarm_pending = False  # a setpoint: it flies again (re-armed by the operator)
+    relay.stop_pending = False  # a setpoint: it flies again (re-armed by the operator)
     waits = relay.waits
     sim._pace()
     assert relay.waits == waits
@@ -462,22 +462,27 @@ def test_the_relay_marks_a_disarm_command_until_the_next_setpoint() -> None:
 
     try:
         send(mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0.1, 0.5))
-        assert relay.setpoints == 1 and not relay.disarm_pending
+        assert relay.setpoints == 1 and not relay.stop_pending
         for not_disarm in (
             cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0),
             cmd(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 6.0),
             cmd(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 31.0, 4000.0),
         ):
             send(not_disarm)
-        assert not relay.disarm_pending and relay.disarm_commands == 0
+        assert not relay.stop_pending and relay.disarm_commands == 0
         assert relay.attitude_interval_ms is None  # message 31, not ATTITUDE (30)
         send(cmd(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 30.0, 4000.0))
         assert relay.attitude_interval_ms == 4.0
         send(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0))
         send(cmd(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0))
-        assert relay.disarm_pending and relay.disarm_commands == 2
+        assert relay.stop_pending and relay.disarm_commands == 2
         send(mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0.1, 0.5))
-        assert not relay.disarm_pending and relay.setpoints == 2
+        assert not relay.stop_pending and relay.setpoints == 2
+        # HOLD (AUTO, LOITER), the rates profile's stop when the operator chose it: also a stop
+        send(cmd(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 4.0))
+        assert relay.stop_pending and relay.offboard_exit_commands == 1 and relay.disarm_commands == 2
+        send(mav.set_attitude_target_encode(0, 1, 1, 0, [1, 0, 0, 0], 0, 0, 0.1, 0.5))
+        assert not relay.stop_pending and relay.setpoints == 3
     finally:
         tx.close()
         relay.close()
