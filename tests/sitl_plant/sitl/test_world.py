@@ -21,6 +21,29 @@ from sitl_plant.sitl.procs import free_udp_port
 from sitl_plant.sitl.world import SitlWorld, WorldConfig
 
 
+def _open(port: int, hub: str, on_autopilot_time: bool = False):
+    """The script's MAVLink link (rates profile) and CAN connection to the plant's hub."""
+    link = AutopilotLink(
+        AutopilotLinkConfig(
+            link=f"udpin://127.0.0.1:{port}",
+            own_compid=191,
+            profile=SetpointProfile.RATES,
+            on_autopilot_time=on_autopilot_time,
+        )
+    )
+    return link, open_bus(f"unixcan:{hub}"), CanSimpleCodec()
+
+
+def _offboard_then_arm(link: AutopilotLink, answered: int, mode, arm, after: int = 10):
+    """From ``after`` answers on: OFFBOARD, then arm (disarmed, PX4 refuses to arm in a manual
+    mode without RC), each asked again until accepted. The requests in flight."""
+    if answered >= after and (mode is None or (mode.done and not mode.accepted)):
+        mode = link.request_mode(OFFBOARD)
+    if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
+        arm = link.request_arm()
+    return mode, arm
+
+
 class ScriptedCompanion(threading.Thread):
     """Answers ``cycles`` ATTITUDEs: both drives' Set_Input_Vel (raw CANSimple frames, so every
     frame on the bus is one the test accounts for), then the setpoint. The setpoint goes last so
@@ -46,14 +69,26 @@ class ScriptedCompanion(threading.Thread):
         for node in (0, 1):
             bus.send(codec.encode(node, SetInputVel(speed_rev_s)))
 
+    on_autopilot_time = False
+
+    def _answer(self, link: AutopilotLink, bus, codec: CanSimpleCodec) -> None:
+        """The answer to one ATTITUDE: the wheels, then the set-point (each answer differs: the
+        world tells a late answer at the epoch by it)."""
+        speed = 0.01 * self.answered
+        if self.answered == self.resend_at:
+            self._wheels(bus, codec, speed - 0.01)  # the previous command again
+        self._wheels(bus, codec, speed)
+        self._before_setpoint(bus, codec)
+        link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * self.answered))
+
+    def _before_setpoint(self, bus, codec: CanSimpleCodec) -> None:
+        """More frames in this answer, after its wheel commands."""
+
+    def _after(self, link: AutopilotLink, deadline: float) -> None:
+        """After the last answer, before the hang-up."""
+
     def run(self) -> None:
-        link = AutopilotLink(
-            AutopilotLinkConfig(
-                link=f"udpin://127.0.0.1:{self.port}", own_compid=191, profile=SetpointProfile.RATES
-            )
-        )
-        bus = open_bus(f"unixcan:{self.hub}")
-        codec = CanSimpleCodec()
+        link, bus, codec = _open(self.port, self.hub, self.on_autopilot_time)
         try:
             if not link.wait_heartbeat(30.0):
                 self.error = "no heartbeat"
@@ -64,18 +99,11 @@ class ScriptedCompanion(threading.Thread):
             while self.answered < self.cycles and time.monotonic() < deadline:
                 link.connection.wait_readable(0.01)
                 link.service()
-                # OFFBOARD, then arm (disarmed, PX4 refuses to arm in a manual mode without RC)
-                if self.answered >= self.arm_at and (mode is None or (mode.done and not mode.accepted)):
-                    mode = link.request_mode(OFFBOARD)
-                if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
-                    arm = link.request_arm()
+                mode, arm = _offboard_then_arm(link, self.answered, mode, arm, self.arm_at)
                 for _ in link.fresh_attitude[-1:]:
-                    speed = 0.01 * self.answered
-                    if self.answered == self.resend_at:
-                        self._wheels(bus, codec, speed - 0.01)  # the previous command again
-                    self._wheels(bus, codec, speed)
-                    link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * self.answered))
+                    self._answer(link, bus, codec)
                     self.answered += 1
+            self._after(link, deadline)
         finally:
             bus.shutdown()  # the hang-up the plant's hub sees
             link.close()
@@ -150,8 +178,8 @@ def test_deferred_truth_rows_are_the_same_text_and_all_on_disk_at_close(tmp_path
     assert len(text.splitlines()) == 1 + len(rows)
 
 
-class StoppingCompanion(threading.Thread):
-    """Flies ``cycles`` answers in OFFBOARD (as :class:`ScriptedCompanion`), then stops as the
+class StoppingCompanion(ScriptedCompanion):
+    """Flies ``cycles`` answers as :class:`ScriptedCompanion` (no resend), then stops as the
     companion's safe stop does: its wheels to 0 before the last set-point of that answer, so the
     world takes them at the same instant and no wheel command follows; then, at the next
     ATTITUDE, ``stop`` = "disarm": a last set-point and, once the stand-in has taken it
@@ -159,61 +187,30 @@ class StoppingCompanion(threading.Thread):
     the disarm; "hold": HOLD (the rates profile's stop the operator may choose). Either waits
     for PX4's HEARTBEAT to confirm it on the autopilot's time, as the companion does in lockstep."""
 
-    def __init__(self, port: int, hub: str, stop: str, setpoints_taken) -> None:
-        super().__init__(daemon=True)
-        self.port, self.hub, self.stop, self.setpoints_taken = port, hub, stop, setpoints_taken
-        self.cycles = 60
-        self.outcome = None
-        self.error: str | None = None
+    on_autopilot_time = True
 
-    def run(self) -> None:
-        link = AutopilotLink(
-            AutopilotLinkConfig(
-                link=f"udpin://127.0.0.1:{self.port}",
-                own_compid=191,
-                profile=SetpointProfile.RATES,
-                on_autopilot_time=True,
-            )
-        )
-        bus = open_bus(f"unixcan:{self.hub}")
-        codec = CanSimpleCodec()
-        try:
-            if not link.wait_heartbeat(30.0):
-                self.error = "no heartbeat"
-                return
-            link.request_streams()
-            deadline = time.monotonic() + 60.0  # a dead-plant guard, not a behaviour timer
-            arm = mode = None
-            answered = 0
-            while answered < self.cycles and time.monotonic() < deadline:
-                link.connection.wait_readable(0.01)
-                link.service()
-                if answered >= 10 and (mode is None or (mode.done and not mode.accepted)):
-                    mode = link.request_mode(OFFBOARD)
-                if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
-                    arm = link.request_arm()
-                for _ in link.fresh_attitude[-1:]:
-                    ScriptedCompanion._wheels(bus, codec, 0.01)
-                    if answered == self.cycles - 1:
-                        ScriptedCompanion._wheels(bus, codec, 0.0)  # the stop's wheels, in this answer
-                    # each answer differs (the world tells a late answer at the epoch by it)
-                    link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * answered))
-                    answered += 1
-            link.fresh_attitude = []  # the next ATTITUDE, not the one just answered
-            while not link.fresh_attitude and time.monotonic() < deadline:
-                link.connection.wait_readable(0.01)
-                link.service()
-            if self.stop == "disarm":
-                taken = self.setpoints_taken()
-                link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.0))
-                while self.setpoints_taken() == taken and time.monotonic() < deadline:
-                    time.sleep(0.001)
-                self.outcome = link.disarm()
-            else:
-                self.outcome = link.set_hold()
-        finally:
-            bus.shutdown()
-            link.close()
+    def __init__(self, port: int, hub: str, stop: str, setpoints_taken) -> None:
+        super().__init__(port, hub, cycles=60, resend_at=-1, settled_at=0)
+        self.stop, self.setpoints_taken = stop, setpoints_taken
+        self.outcome = None
+
+    def _before_setpoint(self, bus, codec: CanSimpleCodec) -> None:
+        if self.answered == self.cycles - 1:
+            self._wheels(bus, codec, 0.0)  # the stop's wheels, in this answer before its set-point
+
+    def _after(self, link: AutopilotLink, deadline: float) -> None:
+        link.fresh_attitude = []  # the next ATTITUDE, not the one just answered
+        while not link.fresh_attitude and time.monotonic() < deadline:
+            link.connection.wait_readable(0.01)
+            link.service()
+        if self.stop == "disarm":
+            taken = self.setpoints_taken()
+            link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.0))
+            while self.setpoints_taken() == taken and time.monotonic() < deadline:
+                time.sleep(0.001)
+            self.outcome = link.disarm()
+        else:
+            self.outcome = link.set_hold()
 
 
 @pytest.mark.parametrize("stop", ["disarm", "hold"])
