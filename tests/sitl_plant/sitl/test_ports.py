@@ -7,12 +7,13 @@ share ports) or, for a bind to 0.0.0.0 elsewhere, splits the datagrams."""
 
 from __future__ import annotations
 
-import contextlib
 import random
 import socket
 import subprocess
 import sys
 import textwrap
+
+import pytest
 
 from sitl_plant.sitl.procs import PORT_BAND, PortPicker, ephemeral_ports, free_udp_port
 
@@ -42,18 +43,34 @@ def test_binds_to_port_0_never_take_a_picked_port():
     assert not taken
 
 
+def _udp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        try:
+            probe.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
 def test_a_port_in_use_is_never_handed_out():
-    band = (PORT_BAND[0], PORT_BAND[0] + 4)
+    """A band of four ports just below :data:`PORT_BAND`, where no other picker of this suite
+    (they keep to the band) and no bind to port 0 (the ephemeral range lies above) goes; inside
+    the band a worker beside this one could hold the one port left free. Three are held here,
+    the fourth must be the one handed out."""
+    lo = next(p for p in range(PORT_BAND[0] - 4, 10000, -4) if all(_udp_free(q) for q in range(p, p + 4)))
+    band = (lo, lo + 4)
+    assert not set(range(*band)) & set(ephemeral_ports())
     busy = []
     try:
         for port in range(band[0], band[1] - 1):
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
             busy.append(s)
-            with contextlib.suppress(OSError):  # held by somebody else already: in use either way
-                s.bind(("127.0.0.1", port))
+            s.bind(("127.0.0.1", port))
         free = band[1] - 1
         with PortPicker(random.Random(1), band=band) as picker:
             assert picker.udp_port() == free
+            with pytest.raises(OSError, match="no free UDP port"):
+                picker.udp_port()  # the free one is reserved now, the others in use
     finally:
         for s in busy:
             s.close()
