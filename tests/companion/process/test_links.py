@@ -12,15 +12,18 @@ from companion.process.links import open_autopilot, open_drives
 from companion.process.settings import load_settings
 
 
-def closed_tcp_port() -> int:
+@pytest.fixture
+def closed_tcp_port():
+    """A loopback TCP port that refuses connections for the whole test: bound here and never
+    listened on, so no other process (a CAN server of a test beside this one) can take it."""
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+        yield s.getsockname()[1]
 
 
-def test_unreachable_can_server_waits_with_progress_then_says_which_side(caplog):
+def test_unreachable_can_server_waits_with_progress_then_says_which_side(caplog, closed_tcp_port):
     caplog.set_level(logging.INFO)
-    port = closed_tcp_port()
+    port = closed_tcp_port
     s = load_settings(None, [f'can.bus="remote:ws://127.0.0.1:{port}/"', "run.connect_timeout_s=12"])
     t = [0.0]
 
@@ -45,8 +48,8 @@ def test_mavlink_link_that_cannot_open_says_so():
             open_autopilot(s)
 
 
-def test_app_run_reports_an_unopenable_link_as_a_runtime_failure():
-    port = closed_tcp_port()
+def test_app_run_reports_an_unopenable_link_as_a_runtime_failure(closed_tcp_port):
+    port = closed_tcp_port
     s = load_settings(
         None,
         [
