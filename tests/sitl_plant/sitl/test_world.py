@@ -21,29 +21,6 @@ from sitl_plant.sitl.procs import free_udp_port
 from sitl_plant.sitl.world import SitlWorld, WorldConfig
 
 
-def _open(port: int, hub: str, on_autopilot_time: bool = False):
-    """The script's MAVLink link (rates profile) and CAN connection to the plant's hub."""
-    link = AutopilotLink(
-        AutopilotLinkConfig(
-            link=f"udpin://127.0.0.1:{port}",
-            own_compid=191,
-            profile=SetpointProfile.RATES,
-            on_autopilot_time=on_autopilot_time,
-        )
-    )
-    return link, open_bus(f"unixcan:{hub}"), CanSimpleCodec()
-
-
-def _offboard_then_arm(link: AutopilotLink, answered: int, mode, arm, after: int = 10):
-    """From ``after`` answers on: OFFBOARD, then arm (disarmed, PX4 refuses to arm in a manual
-    mode without RC), each asked again until accepted. The requests in flight."""
-    if answered >= after and (mode is None or (mode.done and not mode.accepted)):
-        mode = link.request_mode(OFFBOARD)
-    if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
-        arm = link.request_arm()
-    return mode, arm
-
-
 class ScriptedCompanion(threading.Thread):
     """Answers ``cycles`` ATTITUDEs: both drives' Set_Input_Vel (raw CANSimple frames, so every
     frame on the bus is one the test accounts for), then the setpoint. The setpoint goes last so
@@ -56,6 +33,7 @@ class ScriptedCompanion(threading.Thread):
     up (closes its CAN connection and its MAVLink link)."""
 
     arm_at = 10
+    on_autopilot_time = False  # True: the link keeps time by the autopilot's clock, as in lockstep
 
     def __init__(self, port: int, hub: str, cycles: int, resend_at: int, settled_at: int) -> None:
         super().__init__(daemon=True)
@@ -69,18 +47,6 @@ class ScriptedCompanion(threading.Thread):
         for node in (0, 1):
             bus.send(codec.encode(node, SetInputVel(speed_rev_s)))
 
-    on_autopilot_time = False
-
-    def _answer(self, link: AutopilotLink, bus, codec: CanSimpleCodec) -> None:
-        """The answer to one ATTITUDE: the wheels, then the set-point (each answer differs: the
-        world tells a late answer at the epoch by it)."""
-        speed = 0.01 * self.answered
-        if self.answered == self.resend_at:
-            self._wheels(bus, codec, speed - 0.01)  # the previous command again
-        self._wheels(bus, codec, speed)
-        self._before_setpoint(bus, codec)
-        link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * self.answered))
-
     def _before_setpoint(self, bus, codec: CanSimpleCodec) -> None:
         """More frames in this answer, after its wheel commands."""
 
@@ -88,7 +54,16 @@ class ScriptedCompanion(threading.Thread):
         """After the last answer, before the hang-up."""
 
     def run(self) -> None:
-        link, bus, codec = _open(self.port, self.hub, self.on_autopilot_time)
+        link = AutopilotLink(
+            AutopilotLinkConfig(
+                link=f"udpin://127.0.0.1:{self.port}",
+                own_compid=191,
+                profile=SetpointProfile.RATES,
+                on_autopilot_time=self.on_autopilot_time,
+            )
+        )
+        bus = open_bus(f"unixcan:{self.hub}")
+        codec = CanSimpleCodec()
         try:
             if not link.wait_heartbeat(30.0):
                 self.error = "no heartbeat"
@@ -99,9 +74,18 @@ class ScriptedCompanion(threading.Thread):
             while self.answered < self.cycles and time.monotonic() < deadline:
                 link.connection.wait_readable(0.01)
                 link.service()
-                mode, arm = _offboard_then_arm(link, self.answered, mode, arm, self.arm_at)
+                # OFFBOARD, then arm (disarmed, PX4 refuses to arm in a manual mode without RC)
+                if self.answered >= self.arm_at and (mode is None or (mode.done and not mode.accepted)):
+                    mode = link.request_mode(OFFBOARD)
+                if mode is not None and mode.accepted and (arm is None or (arm.done and not arm.accepted)):
+                    arm = link.request_arm()
                 for _ in link.fresh_attitude[-1:]:
-                    self._answer(link, bus, codec)
+                    speed = 0.01 * self.answered
+                    if self.answered == self.resend_at:
+                        self._wheels(bus, codec, speed - 0.01)  # the previous command again
+                    self._wheels(bus, codec, speed)
+                    self._before_setpoint(bus, codec)
+                    link.send_setpoint(RateSetpoint(0.0, 0.0, 0.0, 0.1 + 0.001 * self.answered))
                     self.answered += 1
             self._after(link, deadline)
         finally:
